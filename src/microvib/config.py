@@ -1,0 +1,236 @@
+"""Model files: TOML in, :class:`~microvib.model.Simulator` out (the edge of the package).
+
+Angles are in degrees here and nowhere else. Every error names the file and
+the key (``[section] key``); unknown keys are refused with a suggestion.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ModelError
+from .model import Simulator, hexapod_joints
+
+DEFAULT_MODEL_NAME = "paper_simulator.toml"
+
+#: section -> key -> (unit, required, kind); kind is "number", "vector3", "inertia" or "joints".
+SCHEMA: dict[str, dict[str, tuple[str, bool, str]]] = {
+    "geometry": {
+        "platform_radius": ("m", False, "number"),
+        "base_radius": ("m", False, "number"),
+        "height": ("m", False, "number"),
+        "platform_angle": ("deg", False, "number"),
+        "base_angle": ("deg", False, "number"),
+        "mount_offset": ("m", False, "number"),
+        "base_joints": ("m", False, "joints"),
+        "platform_joints": ("m", False, "joints"),
+    },
+    "platform": {
+        "mass": ("kg", True, "number"),
+        "com": ("m", True, "vector3"),
+        "inertia": ("kg m^2", True, "inertia"),
+    },
+    "legs": {
+        "upper_mass": ("kg", True, "number"),
+        "upper_com": ("m", True, "number"),
+        "upper_inertia": ("kg m^2", True, "number"),
+        "lower_mass": ("kg", True, "number"),
+        "lower_com": ("m", True, "number"),
+        "lower_inertia": ("kg m^2", True, "number"),
+        "stiffness": ("N/m", True, "number"),
+        "damping": ("N s/m", False, "number"),
+        "max_force": ("N", False, "number"),
+        "max_stroke": ("m", False, "number"),
+    },
+}
+
+_CIRCLE_KEYS = ("platform_radius", "base_radius", "height", "platform_angle", "base_angle")
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    """A model with where it came from."""
+
+    simulator: Simulator
+    source: str          #: file path, or "built-in default"
+    text: str            #: the file's text
+    values: dict         #: the parsed TOML
+
+    @property
+    def sha256(self) -> str:
+        """Hash of the model file's text, to tie outputs to the model."""
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+
+def default_model_text() -> str:
+    """Text of the built-in default model (the paper's simulator)."""
+    return resources.files("microvib.data").joinpath(DEFAULT_MODEL_NAME).read_text()
+
+
+def load_model(path: str | Path | None = None) -> LoadedModel:
+    """Read a model file (the built-in paper simulator when ``path`` is None).
+
+    Raises
+    ------
+    ModelError
+        Naming the file and the offending key.
+    """
+    if path is None:
+        source, text = "built-in default model", default_model_text()
+    else:
+        source = str(path)
+        try:
+            text = Path(path).read_text()
+        except FileNotFoundError:
+            raise ModelError("", "model file not found", source) from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ModelError("", f"cannot read model file: {exc}", source) from None
+    try:
+        values = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ModelError("", f"not valid TOML: {exc}", source) from None
+    try:
+        simulator = simulator_from_dict(values)
+    except ModelError as exc:
+        raise exc.with_source(source) from None
+    return LoadedModel(simulator, source, text, values)
+
+
+def _number(section: str, key: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ModelError(f"{section}.{key}", f"must be a number, got {type(value).__name__} {value!r}")
+    if not np.isfinite(value):
+        raise ModelError(f"{section}.{key}", f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _array(section: str, key: str, value, shape_text: str) -> np.ndarray:
+    def flat(v):
+        return [x for row in v for x in (row if isinstance(row, list) else [row])]
+    if not isinstance(value, list) or any(isinstance(x, list) for row in value if isinstance(row, list)
+                                          for x in row):
+        raise ModelError(f"{section}.{key}", f"must be {shape_text}, got {value!r}")
+    for x in flat(value):
+        _number(section, key, x)
+    try:
+        return np.array(value, dtype=float)
+    except ValueError:
+        raise ModelError(f"{section}.{key}", f"must be {shape_text} (ragged rows), got {value!r}") from None
+
+
+def _check_keys(values: dict) -> None:
+    for section, body in values.items():
+        if section not in SCHEMA:
+            hint = difflib.get_close_matches(section, SCHEMA, n=1)
+            raise ModelError(section, "unknown section" + (f" (did you mean [{hint[0]}]?)" if hint else "")
+                             + f"; sections are {', '.join('[' + s + ']' for s in SCHEMA)}")
+        if not isinstance(body, dict):
+            raise ModelError(section, "must be a table ([section] header)")
+        for key in body:
+            if key not in SCHEMA[section]:
+                hint = difflib.get_close_matches(key, SCHEMA[section], n=1)
+                raise ModelError(f"{section}.{key}", "unknown key" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+    for section, keys in SCHEMA.items():
+        for key, (_, required, _) in keys.items():
+            if required and key not in values.get(section, {}):
+                raise ModelError(f"{section}.{key}", "missing required key")
+
+
+def simulator_from_dict(values: dict) -> Simulator:
+    """Build a :class:`Simulator` from parsed model-file values (degrees -> radians here)."""
+    _check_keys(values)
+    geo = values.get("geometry", {})
+    explicit = [k for k in ("base_joints", "platform_joints") if k in geo]
+    circle = [k for k in _CIRCLE_KEYS if k in geo]
+    if explicit:
+        if len(explicit) != 2:
+            missing = ({"base_joints", "platform_joints"} - set(explicit)).pop()
+            raise ModelError(f"geometry.{missing}", "missing: base_joints and platform_joints go together")
+        if circle:
+            raise ModelError(f"geometry.{circle[0]}", "cannot be combined with base_joints/platform_joints")
+        base = _array("geometry", "base_joints", geo["base_joints"], "six [x, y, z] rows")
+        top = _array("geometry", "platform_joints", geo["platform_joints"], "six [x, y, z] rows")
+        for key, arr in (("base_joints", base), ("platform_joints", top)):
+            if arr.shape != (6, 3):
+                raise ModelError(f"geometry.{key}", f"must be six [x, y, z] rows, got shape {arr.shape}")
+        # Explicit joints are all given in {B} at the nominal pose; {P} sits at
+        # the centre of the platform joints, parallel to {B} (paper §3.1).
+        origin = top.mean(axis=0)
+        top = top - origin
+    else:
+        for key in _CIRCLE_KEYS:
+            if key not in geo:
+                raise ModelError(f"geometry.{key}", "missing required key (or give base_joints and platform_joints)")
+        radius_p = _number("geometry", "platform_radius", geo["platform_radius"])
+        radius_b = _number("geometry", "base_radius", geo["base_radius"])
+        height = _number("geometry", "height", geo["height"])
+        for key, value in (("platform_radius", radius_p), ("base_radius", radius_b), ("height", height)):
+            if value <= 0:
+                raise ModelError(f"geometry.{key}", f"must be positive, got {value!r}")
+        angles = {}
+        for key in ("platform_angle", "base_angle"):
+            angles[key] = _number("geometry", key, geo[key])
+            if not 0.0 <= angles[key] < 120.0:
+                raise ModelError(f"geometry.{key}", f"must lie in [0, 120) degrees, got {angles[key]!r}")
+        top = hexapod_joints(radius_p, np.deg2rad(angles["platform_angle"]))
+        base = hexapod_joints(radius_b, np.deg2rad(angles["base_angle"]))
+        origin = np.array([0.0, 0.0, height])
+
+    plat, legs = values["platform"], values["legs"]
+    com = _array("platform", "com", plat["com"], "[x, y, z]")
+    if com.shape != (3,):
+        raise ModelError("platform.com", f"must be [x, y, z], got {plat['com']!r}")
+    inertia = _array("platform", "inertia", plat["inertia"], "three principal values or a 3x3 matrix")
+    if inertia.shape == (3,):
+        inertia = np.diag(inertia)
+    elif inertia.shape != (3, 3):
+        raise ModelError("platform.inertia", f"must be three principal values or a 3x3 matrix, got shape {inertia.shape}")
+    opt = {k: _number("legs", k, legs[k]) for k in ("max_force", "max_stroke") if k in legs}
+    return Simulator(
+        base_joints=base,
+        platform_joints=top,
+        platform_origin=origin,
+        platform_mass=_number("platform", "mass", plat["mass"]),
+        platform_com=com,
+        platform_inertia=inertia,
+        upper_mass=_number("legs", "upper_mass", legs["upper_mass"]),
+        upper_com=_number("legs", "upper_com", legs["upper_com"]),
+        upper_inertia=_number("legs", "upper_inertia", legs["upper_inertia"]),
+        lower_mass=_number("legs", "lower_mass", legs["lower_mass"]),
+        lower_com=_number("legs", "lower_com", legs["lower_com"]),
+        lower_inertia=_number("legs", "lower_inertia", legs["lower_inertia"]),
+        stiffness=_number("legs", "stiffness", legs["stiffness"]),
+        damping=_number("legs", "damping", legs.get("damping", 0.0)),
+        mount_offset=_number("geometry", "mount_offset", geo.get("mount_offset", 0.0)),
+        **opt,
+    )
+
+
+def describe(loaded: LoadedModel) -> str:
+    """The effective model as text, with units (``microvib config show``)."""
+    sim = loaded.simulator
+    lines = [f"# model: {loaded.source}", f"# sha256: {loaded.sha256}"]
+    for section, keys in SCHEMA.items():
+        lines.append(f"[{section}]")
+        given = loaded.values.get(section, {})
+        for key, (unit, _, _) in keys.items():
+            if key in given:
+                lines.append(f"{key} = {given[key]!r}  # [{unit}]")
+            elif key in ("damping", "mount_offset"):
+                lines.append(f"{key} = 0.0  # [{unit}] (default)")
+    lines.append("# derived")
+    lines.append(f"# nominal leg lengths [m]: {np.array2string(sim.nominal_leg_lengths, precision=6)}")
+    lines.append(f"# moving mass [kg]: {sim.moving_mass:.6g}")
+    with np.printoptions(precision=6, suppress=True):
+        lines.append("# base joints B_i in {B} [m]:")
+        lines += [f"#   leg {i + 1}: {row}" for i, row in enumerate(sim.base_joints)]
+        lines.append("# platform joints P_i in {P} [m]:")
+        lines += [f"#   leg {i + 1}: {row}" for i, row in enumerate(sim.platform_joints)]
+    return "\n".join(lines)
