@@ -89,5 +89,190 @@ def modes(config: Optional[Path] = ConfigOption,
         typer.echo(str(result.mode_shapes))
 
 
+# --- planning, simulation, comparison -----------------------------------------
+
+TargetOption = typer.Option(None, "--target", dir_okay=False,
+                            help="Target: tone table CSV (frequency_hz,Fx..Mz[,phase_Fx..phase_Mz]), time series "
+                                 "CSV (time,Fx..Mz) or wheel TOML; the paper's Table 4 when omitted.")
+
+
+def _load_target(path, model):
+    from .config import load_wheel
+    from .io_csv import read_target
+    if path is not None and Path(path).suffix.lower() == ".toml":
+        return load_wheel(path, model.mount_point)
+    return read_target(path)
+
+
+def _progress_bar(total, desc, unit="s"):
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit=unit, leave=False, disable=None,
+                bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} {unit} [{elapsed}<{remaining}]")
+
+
+@app.command()
+@user_errors
+def plan(out: Path = typer.Option(..., "--out", dir_okay=False, help="Drive CSV to write (time,f1..f6) [s, N]."),
+         target: Optional[Path] = TargetOption,
+         config: Optional[Path] = ConfigOption,
+         sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="Drive sample rate [Hz]."),
+         duration: float = typer.Option(1.0, "--duration", help="Drive length, ramps included [s]."),
+         ramp: float = typer.Option(0.1, "--ramp", help="Raised-cosine ramp in and out [s]."),
+         method: str = typer.Option("exact", "--method",
+                                    help="exact (full nonlinear, default), paper (eqs. 61-72) or frf (linear)."),
+         zoh: bool = typer.Option(False, "--zoh", help="Pre-compensate a zero-order-hold DAC (for hardware).")):
+    """Plan six leg-force signals whose base wrench is the target.
+
+    Writes DRIVE.csv and, beside it, DRIVE.json with the model hash, target,
+    method, sample rate and per-leg peak force, stroke and velocity.
+    """
+    from .config import load_model
+    from .io_csv import LEG_COLUMNS, sidecar, write_columns, write_json
+    from .planning import check_limits, compensate_zero_order_hold, plan_exact, plan_frequency_domain, plan_paper
+
+    loaded = load_model(config)
+    model = loaded.simulator
+    tgt = _load_target(target, model)
+    if getattr(tgt, "max_frequency", 0.0) >= 0.5 * sample_rate:
+        raise MicrovibError(f"target content up to {tgt.max_frequency:g} Hz is at or above the Nyquist frequency "
+                            f"{0.5 * sample_rate:g} Hz of --sample-rate {sample_rate:g}")
+    planners = {"exact": plan_exact, "paper": plan_paper, "frf": plan_frequency_domain}
+    if method not in planners:
+        raise MicrovibError(f"--method must be one of {', '.join(planners)}, got {method!r}")
+    typer.echo(f"planning ({method}) {duration:g} s at {sample_rate:g} Hz ...", err=True)
+    result = planners[method](model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp)
+    check_limits(model, result)
+    forces = compensate_zero_order_hold(result.leg_forces, sample_rate) if zoh else result.leg_forces
+    legs = result.leg_summary(model) if method != "frf" else [
+        {"leg": i + 1, "peak_force_n": float(abs(forces[:, i]).max())} for i in range(6)]
+    meta = {
+        "kind": "microvib drive", "model": loaded.source, "model_sha256": loaded.sha256,
+        "target": str(target) if target else "built-in paper Table 4", "method": method,
+        "sample_rate_hz": sample_rate, "duration_s": result.duration, "ramp_s": ramp,
+        "zero_order_hold_compensated": zoh,
+        "reconstruction": "quintic interpolating spline between samples" if not zoh else "zero-order hold",
+        "legs": legs, "diagnostics": result.diagnostics,
+    }
+    write_columns(out, LEG_COLUMNS, result.time, forces)
+    write_json(sidecar(out), meta)
+    peak = max(leg["peak_force_n"] for leg in legs)
+    typer.echo(f"wrote {out} and {sidecar(out)}: {result.time.size} samples, peak leg force {peak:.4g} N")
+
+
+def _write_wrench(out, time, wrench, meta):
+    from .io_csv import sidecar, write_columns, write_json
+    from .targets import CHANNELS
+    write_columns(out, CHANNELS, time, wrench)
+    write_json(sidecar(out), meta)
+
+
+def _drive_meta(drive):
+    import json as _json
+
+    from .io_csv import sidecar
+    path = sidecar(drive)
+    return _json.loads(path.read_text()) if path.exists() else {}
+
+
+@app.command()
+@user_errors
+def simulate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive CSV (time,f1..f6)."),
+             out: Path = typer.Option(..., "--out", dir_okay=False, help="Wrench CSV to write (time,Fx..Mz)."),
+             config: Optional[Path] = ConfigOption):
+    """Full nonlinear forward dynamics from rest under a drive; writes the wrench on the mount.
+
+    The drive is read between samples by a quintic interpolating spline.
+    """
+    from .config import load_model
+    from .io_csv import read_drive
+    from .simulation import DriveSignal
+    from .simulation import simulate as run
+
+    loaded = load_model(config)
+    time, forces = read_drive(drive)
+    with _progress_bar(float(time[-1] - time[0]), "simulate") as bar:
+        def progress(t, _last=[time[0]]):
+            bar.update(t - _last[0])
+            _last[0] = t
+        traj = run(loaded.simulator, DriveSignal(time, forces), time, progress=progress)
+    meta = {"kind": "microvib wrench", "engine": "microvib", "drive": str(drive), "model": loaded.source,
+            "model_sha256": loaded.sha256, "ramp_s": _drive_meta(drive).get("ramp_s")}
+    _write_wrench(out, traj.time, traj.wrench, meta)
+    typer.echo(f"wrote {out}: {time.size} samples")
+
+
+@app.command()
+@user_errors
+def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False, help="Wrench CSV (time,Fx..Mz)."),
+            target: Optional[Path] = TargetOption,
+            config: Optional[Path] = ConfigOption,
+            ramp: Optional[float] = typer.Option(None, "--ramp", help="Ramp to exclude at each end [s]; read from "
+                                                                      "WRENCH.json when omitted."),
+            as_json: bool = typer.Option(False, "--json", help="Print a JSON object instead of a table.")):
+    """Tone by tone: target against achieved amplitude, difference %, phase error, cross-axis leakage."""
+    import json as _json
+
+    from .config import load_model
+    from .io_csv import read_wrench, sidecar
+    from .spectrum import compare_tones
+    from .targets import ToneTable
+    from .wheel import WheelModel, wheel_tone_table
+
+    model = load_model(config).simulator
+    tgt = _load_target(target, model)
+    if isinstance(tgt, WheelModel):
+        try:
+            tgt = wheel_tone_table(tgt)
+        except ValueError as exc:
+            raise MicrovibError(str(exc)) from None
+    if not isinstance(tgt, ToneTable):
+        raise MicrovibError("compare needs a tone-table target (or a constant-speed wheel)")
+    time, values = read_wrench(wrench)
+    if ramp is None:
+        meta = _json.loads(sidecar(wrench).read_text()) if sidecar(wrench).exists() else {}
+        ramp = meta.get("ramp_s")
+        if ramp is None:
+            raise MicrovibError(f"no ramp known for {wrench}: give --ramp")
+    if time[-1] - time[0] <= 2 * ramp:
+        raise MicrovibError(f"{wrench}: {time[-1] - time[0]:g} s is not longer than the two ramps of {ramp:g} s")
+    result = compare_tones(tgt, time, values, ramp=ramp)
+    if as_json:
+        typer.echo(_json.dumps(result.summary(), indent=2))
+    else:
+        typer.echo(result.table())
+
+
+@app.command()
+@user_errors
+def frf(config: Optional[Path] = ConfigOption,
+        freq: list[float] = typer.Option([50.0, 100.0, 200.0, 250.0], "--freq", help="Frequencies [Hz]."),
+        out: Optional[Path] = typer.Option(None, "--out", dir_okay=False,
+                                           help="CSV of the complex 6x6 responses (re/im per entry).")):
+    """Linear 6x6 frequency response from leg forces [N] to base wrench [N, N m]."""
+    import numpy as np
+
+    from .config import load_model
+    from .io_csv import atomic_output
+    from .planning import frequency_response
+    from .targets import CHANNELS
+
+    model = load_model(config).simulator
+    f = np.asarray(freq, dtype=float)
+    if np.any(f < 0):
+        raise MicrovibError("--freq must not be negative")
+    G = frequency_response(model, f)
+    for k, fk in enumerate(f):
+        typer.echo(f"{fk:g} Hz  |G| (rows {', '.join(CHANNELS)}; columns legs 1-6)")
+        with np.printoptions(precision=4, suppress=False, linewidth=120):
+            typer.echo(str(np.abs(G[k])))
+    if out is not None:
+        names = [f"{c}_f{j + 1}_{part}" for c in CHANNELS for j in range(6) for part in ("re", "im")]
+        table = np.column_stack([f, np.stack([G.real, G.imag], axis=-1).reshape(len(f), -1)])
+        with atomic_output(out) as fh:
+            fh.write(",".join(["frequency_hz"] + names) + "\n")
+            np.savetxt(fh, table, delimiter=",", fmt="%.17g")
+        typer.echo(f"wrote {out}")
+
+
 def main():  # pragma: no cover
     app()

@@ -72,7 +72,7 @@ class Trajectory:
 
 
 def simulate(model: Simulator, force, time, *, initial_pose=None, initial_twist=None,
-             rtol: float = 1e-10, atol: float = 1e-14, max_step: float | None = None,
+             rtol: float = 1e-12, atol: float = 1e-16, max_step: float | None = None,
              progress=None) -> Trajectory:
     """Integrate the nonlinear equations of motion under given leg forces.
 
