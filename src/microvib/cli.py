@@ -141,7 +141,7 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False, help="Drive CSV 
         raise MicrovibError(f"--method must be one of {', '.join(planners)}, got {method!r}")
     typer.echo(f"planning ({method}) {duration:g} s at {sample_rate:g} Hz ...", err=True)
     result = planners[method](model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp)
-    check_limits(model, result)
+    check_limits(model, result, getattr(tgt, "frequencies", None))
     forces = compensate_zero_order_hold(result.leg_forces, sample_rate) if zoh else result.leg_forces
     legs = result.leg_summary(model) if method != "frf" else [
         {"leg": i + 1, "peak_force_n": float(abs(forces[:, i]).max())} for i in range(6)]

@@ -314,8 +314,13 @@ def plan_frequency_domain(model: Simulator, target: ToneTable, *, sample_rate: f
                 sample_rate, t[-1], ramp, {})
 
 
-def check_limits(model: Simulator, plan: Plan) -> None:
-    """Raise :class:`LimitError` naming leg, time and driving frequency if a limit is exceeded."""
+def check_limits(model: Simulator, plan: Plan, frequencies=None) -> None:
+    """Raise :class:`LimitError` naming leg, time and driving frequency if a limit is exceeded.
+
+    The driving frequency is the target tone (from ``frequencies`` [Hz], when
+    given) with the largest amplitude in the offending signal, else the peak
+    of its spectrum.
+    """
     checks = []
     if model.max_force is not None:
         checks.append(("force", model.max_force, "N", plan.leg_forces))
@@ -328,9 +333,14 @@ def check_limits(model: Simulator, plan: Plan) -> None:
         leg = int(np.argmax(peak / limit))
         if peak[leg] > limit:
             k = int(np.argmax(np.abs(signal[:, leg])))
-            spectrum = np.abs(np.fft.rfft(signal[:, leg]))
-            freqs = np.fft.rfftfreq(signal.shape[0], 1.0 / plan.sample_rate)
-            f_peak = freqs[1 + int(np.argmax(spectrum[1:]))]
+            if frequencies is not None and len(frequencies):
+                from .spectrum import extract_tones
+                phasors = extract_tones(plan.time, signal[:, leg:leg + 1], np.asarray(frequencies))
+                f_peak = float(np.asarray(frequencies)[int(np.argmax(np.abs(phasors[:, 0])))])
+            else:
+                spectrum = np.abs(np.fft.rfft(signal[:, leg]))
+                freqs = np.fft.rfftfreq(signal.shape[0], 1.0 / plan.sample_rate)
+                f_peak = freqs[1 + int(np.argmax(spectrum[1:]))]
             raise LimitError(f"leg {leg + 1} exceeds max_{name} = {limit:g} {unit}: peak {peak[leg]:.4g} {unit} "
                              f"at t = {plan.time[k]:.6f} s, driven mostly by {f_peak:.4g} Hz")
 
