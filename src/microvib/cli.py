@@ -203,6 +203,38 @@ def simulate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Dr
 
 @app.command()
 @user_errors
+def verify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive CSV (time,f1..f6)."),
+           out: Path = typer.Option(..., "--out", dir_okay=False, help="Wrench CSV to write (time,Fx..Mz)."),
+           config: Optional[Path] = ConfigOption,
+           samples_per_step: int = typer.Option(2, "--samples-per-step", min=1,
+                                                help="Drive samples per engine step (RK4 stages on the samples).")):
+    """Run the drive in the MuJoCo engine and write the wrench its own sensors measure on the mount.
+
+    Needs the optional extra: pip install 'microvib[verify]'.
+    """
+    from .config import load_model
+    from .engine import run_drive
+    from .io_csv import read_drive
+
+    loaded = load_model(config)
+    time, forces = read_drive(drive)
+    with _progress_bar(time.size, "engine", unit="samples") as bar:
+        def progress(k, _last=[0]):
+            bar.update(k - _last[0])
+            _last[0] = k
+        run = run_drive(loaded.simulator, time, forces, samples_per_step=samples_per_step, progress=progress)
+    meta = {"kind": "microvib wrench", "engine": "mujoco", "drive": str(drive), "model": loaded.source,
+            "model_sha256": loaded.sha256, "ramp_s": _drive_meta(drive).get("ramp_s"),
+            "engine_timestep_s": run.timestep, "realtime_factor": run.realtime_factor,
+            "max_constraint_violation_m": run.max_constraint_violation}
+    _write_wrench(out, run.time, run.wrench, meta)
+    typer.echo(f"wrote {out}: {run.time.size} samples; engine step {run.timestep:g} s, real-time factor "
+               f"{run.realtime_factor:.3g} ({run.time[-1] - run.time[0]:.3g} s simulated in {run.wall_s:.3g} s), "
+               f"largest spherical-joint gap {run.max_constraint_violation:.2g} m")
+
+
+@app.command()
+@user_errors
 def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False, help="Wrench CSV (time,Fx..Mz)."),
             target: Optional[Path] = TargetOption,
             config: Optional[Path] = ConfigOption,

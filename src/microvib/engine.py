@@ -1,0 +1,264 @@
+"""Independent verification in MuJoCo (the paper's ADAMS/NASTRAN role).
+
+The engine shares nothing with :mod:`microvib.dynamics` but the model
+file: it gets a closed-loop multibody model built from the same
+:class:`~microvib.model.Simulator` and integrates its own equations.
+
+Engine model
+------------
+* A static ``mount`` body at the mount point ``O``; everything else is in
+  its subtree, so the engine's own force and torque sensors on the mount
+  measure the total load that the mechanism puts on it.
+* Per leg: lower part on a universal joint (two hinges, the first about the
+  base-fixed axis ``Simulator.ujoint_axes``, the second perpendicular to it
+  and to the leg) -> upper part on a slide along the leg, with the membrane
+  spring (``stiffness``), damper (``damping``) and a motor (the actuator
+  force, positive extending).
+* The platform on three slides and a ball joint at the origin of {P}.
+* Loops closed by ``connect`` equality constraints at the spherical joints.
+* No gravity, no contacts. Each part's axial inertia, zero in our model, is
+  1e-9 of its transverse inertia (the engine needs a positive inertia).
+
+Settings that matter (measured, see the README): constraint impedance at
+its maximum (``solimp`` 0.9999) and ``solref`` time constant ``2 dt``;
+joint positions written at full precision; RK4 with the control evaluated
+at every stage by a control callback, reading the drive between samples by
+the same quintic spline as :func:`microvib.simulation.simulate`.
+
+Requires the optional extra: ``pip install microvib[verify]``.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import MicrovibError
+from .model import N_LEGS, Simulator
+from .modes import COORDINATE_MODE_NAMES, Modes
+
+AXIAL_INERTIA_FRACTION = 1e-9
+SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+
+
+def _mujoco():
+    try:
+        import mujoco
+    except ImportError:
+        raise MicrovibError("the MuJoCo engine is not installed: pip install 'microvib[verify]'") from None
+    return mujoco
+
+
+def _f(x) -> str:
+    return " ".join(repr(float(v)) for v in np.atleast_1d(x))
+
+
+def _leg_frame(model: Simulator, i: int) -> np.ndarray:
+    """Rotation from the leg frame (x = first U-joint axis, z = leg axis) to {B}, shape (3, 3)."""
+    z = model.nominal_leg_vectors[i] / model.nominal_leg_lengths[i]
+    x = np.asarray(model.ujoint_axes[i], dtype=float)
+    x = x - z * (x @ z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def mjcf(model: Simulator, timestep: float) -> str:
+    """The MJCF text of the engine model of ``model`` for integrator step ``timestep`` [s]."""
+    O = model.mount_point
+    I = model.platform_inertia
+    solref = f"{2 * timestep!r} 1"
+    solimp = _f(SOLIMP)
+    legs, eqs, acts = [], [], []
+    for i in range(N_LEGS):
+        L = float(model.nominal_leg_lengths[i])
+        R = _leg_frame(model, i)
+        lower = (model.lower_inertia, model.lower_inertia, max(AXIAL_INERTIA_FRACTION * model.lower_inertia, 1e-15))
+        upper = (model.upper_inertia, model.upper_inertia, max(AXIAL_INERTIA_FRACTION * model.upper_inertia, 1e-15))
+        legs.append(f"""
+      <body name="lower{i + 1}" pos="{_f(model.base_joints[i] - O)}" quat="{_f(_quat(R))}">
+        <joint name="u{i + 1}a" type="hinge" axis="1 0 0"/>
+        <joint name="u{i + 1}b" type="hinge" axis="0 1 0"/>
+        <inertial pos="0 0 {model.lower_com!r}" mass="{model.lower_mass!r}" diaginertia="{_f(lower)}"/>
+        <body name="upper{i + 1}">
+          <joint name="s{i + 1}" type="slide" axis="0 0 1" stiffness="{model.stiffness!r}" damping="{model.damping!r}"/>
+          <inertial pos="0 0 {L - model.upper_com!r}" mass="{model.upper_mass!r}" diaginertia="{_f(upper)}"/>
+        </body>
+      </body>""")
+        eqs.append(f'    <connect name="p{i + 1}" body1="upper{i + 1}" body2="platform" anchor="0 0 {L!r}" '
+                   f'solref="{solref}" solimp="{solimp}"/>')
+        acts.append(f'    <motor name="f{i + 1}" joint="s{i + 1}" gear="1"/>')
+    return f"""<mujoco model="microvib simulator">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{timestep!r}" gravity="0 0 0" integrator="RK4">
+    <flag contact="disable"/>
+  </option>
+  <worldbody>
+    <body name="mount" pos="{_f(O)}">
+      <site name="mount"/>
+      <body name="platform" pos="{_f(model.platform_origin - O)}">
+        <joint name="px" type="slide" axis="1 0 0"/>
+        <joint name="py" type="slide" axis="0 1 0"/>
+        <joint name="pz" type="slide" axis="0 0 1"/>
+        <joint name="prot" type="ball"/>
+        <inertial pos="{_f(model.platform_com)}" mass="{model.platform_mass!r}"
+                  fullinertia="{_f([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]])}"/>
+      </body>{''.join(legs)}
+    </body>
+  </worldbody>
+  <equality>
+{chr(10).join(eqs)}
+  </equality>
+  <actuator>
+{chr(10).join(acts)}
+  </actuator>
+  <sensor>
+    <force name="mount_force" site="mount"/>
+    <torque name="mount_torque" site="mount"/>
+  </sensor>
+</mujoco>
+"""
+
+
+def build(model: Simulator, timestep: float = 5e-5):
+    """Compiled ``(MjModel, MjData)`` of the engine model."""
+    mujoco = _mujoco()
+    m = mujoco.MjModel.from_xml_string(mjcf(model, timestep))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    return m, d
+
+
+@dataclass(frozen=True)
+class EngineRun:
+    """An engine run: wrench on the mount at the drive's sample times."""
+
+    time: np.ndarray           #: (n,) [s]
+    wrench: np.ndarray         #: (n, 6) [N, N m], same sign as :func:`microvib.dynamics.base_wrench`
+    platform_pose: np.ndarray  #: (n, 6) platform displacement [m] and rotation vector [rad]
+    wall_s: float              #: wall-clock time of the integration [s]
+    timestep: float            #: engine step [s]
+    max_constraint_violation: float  #: largest spherical-joint gap seen [m]
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return float((self.time[-1] - self.time[0]) / self.wall_s)
+
+
+def run_drive(model: Simulator, time, forces, *, samples_per_step: int = 1, progress=None) -> EngineRun:
+    """Drive the engine's six actuators with a sampled drive from rest; read its mount sensors.
+
+    Parameters
+    ----------
+    time : ndarray, shape (n,)
+        Uniform drive times. [s]
+    forces : ndarray, shape (n, 6)
+        Leg forces, read between samples by the quintic spline of
+        :class:`microvib.simulation.DriveSignal`. [N]
+    samples_per_step : int
+        Drive samples per engine step (1: step = sample period; 2: the RK4
+        stages fall on the drive samples).
+    progress : callable, optional
+        ``progress(n_done)`` every 1000 samples.
+
+    Returns
+    -------
+    EngineRun
+        The wrench at the drive times (every ``samples_per_step``-th sample
+        when that is above 1).
+    """
+    from scipy.spatial.transform import Rotation
+
+    from .simulation import DriveSignal
+
+    mujoco = _mujoco()
+    time = np.asarray(time, dtype=float)
+    dt = float(time[1] - time[0]) * samples_per_step
+    m, d = build(model, dt)
+    drive = DriveSignal(time, forces)
+    # RK4 evaluates the control at t, t + dt/2 and t + dt: tabulate the drive on that half-step grid.
+    n_steps = (time.size - 1) // samples_per_step
+    n_half = 2 * n_steps + 3
+    table = drive(time[0] + 0.5 * dt * np.arange(n_half))
+    t0 = time[0]
+    inv_half = 2.0 / dt
+
+    def control(_m, _d):
+        k = int(round((_d.time - t0) * inv_half))
+        _d.ctrl[:] = table[min(max(k, 0), n_half - 1)]
+
+    n = n_steps + 1
+    sensors = np.zeros((n, 6))
+    qpos = np.zeros((n, m.nq))
+    gap = np.zeros(n)
+    d.time = t0
+    mujoco.set_mjcb_control(control)
+    try:
+        start = _time.perf_counter()
+        for k in range(n):
+            # mj_step evaluates the sensors at the state it starts from (time t_k); the last needs a forward.
+            qpos[k] = d.qpos
+            if k < n - 1:
+                mujoco.mj_step(m, d)
+            else:
+                mujoco.mj_forward(m, d)
+            sensors[k] = d.sensordata[:6]
+            gap[k] = np.max(np.abs(d.efc_pos[:d.ne])) if d.ne else 0.0
+            if progress is not None and k % 1000 == 0:
+                progress(k)
+        wall = _time.perf_counter() - start
+    finally:
+        mujoco.set_mjcb_control(None)
+    qadr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in ("px", "prot")]
+    quat = qpos[:, qadr[1]:qadr[1] + 4]
+    pose = np.concatenate([qpos[:, qadr[0]:qadr[0] + 3],
+                           Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_rotvec()], axis=1)
+    # The sensors give the load of the world on the mount subtree at the mount site;
+    # the wrench ON the mount (our sign) is its negative.
+    return EngineRun(time[::samples_per_step][:n], -sensors, pose, wall, dt, float(gap.max()))
+
+
+def engine_modes(model: Simulator) -> Modes:
+    """Natural frequencies from the engine's own linearisation (the NASTRAN role).
+
+    At the nominal pose the engine's joint-space mass matrix ``M`` (``mj_fullM``)
+    and joint stiffness ``K`` are restricted to the null space of its
+    equality-constraint Jacobian (``efc_J``), where the loops stay closed; the
+    eigenproblem ``K_r x = w^2 M_r x`` there gives six frequencies.
+    Mode shapes are the platform's slide and ball-joint velocities,
+    normalised as eq. (74).
+    """
+    import scipy.linalg
+
+    mujoco = _mujoco()
+    m, d = build(model)
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    K = np.diag(m.jnt_stiffness[m.dof_jntid])
+    J = np.asarray(d.efc_J).reshape(d.nefc, m.nv)[: d.ne]
+    N = scipy.linalg.null_space(J)
+    if N.shape[1] != 6:
+        raise MicrovibError(f"engine model has {N.shape[1]} free degrees of freedom, expected 6")
+    Mr, Kr = N.T @ M @ N, N.T @ K @ N
+    eigvals, vecs = scipy.linalg.eigh(Kr, Mr)
+    freqs = np.sqrt(np.clip(eigvals, 0, None)) / (2 * np.pi)
+    platform = N[:6] @ vecs                         # px, py, pz, then the ball's angular velocity
+    from .modes import _align_degenerate
+    shapes = _align_degenerate(platform, np.eye(6), freqs)
+    big = np.argmax(np.abs(shapes), axis=0)
+    shapes = shapes / shapes[big, np.arange(6)]
+    # kinetic-energy share of each platform coordinate, through the full engine mass matrix
+    full = N @ np.linalg.lstsq(N[:6], shapes, rcond=None)[0]
+    energy = np.stack([full[:, j] * (M @ full[:, j]) for j in range(6)], axis=1)[:6]
+    share = np.abs(energy) / np.abs(energy).sum(axis=0)
+    names = tuple(COORDINATE_MODE_NAMES[k] for k in np.argmax(share, axis=0))
+    return Modes(freqs, shapes, names, share)

@@ -1,0 +1,78 @@
+"""Independent verification in MuJoCo (skipped where the engine is not installed)."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+mujoco = pytest.importorskip("mujoco", reason="MuJoCo engine not installed (pip install microvib[verify])")
+
+from microvib.cli import app  # noqa: E402
+from microvib.engine import engine_modes, run_drive  # noqa: E402
+from microvib.io_csv import default_target, read_wrench  # noqa: E402
+from microvib.modes import normal_modes  # noqa: E402
+from microvib.planning import plan_exact  # noqa: E402
+from microvib.simulation import DriveSignal, simulate  # noqa: E402
+from microvib.spectrum import compare_tones  # noqa: E402
+
+pytestmark = pytest.mark.engine
+DURATION, RAMP = 0.3, 0.1
+
+
+def test_engine_frequencies_match_ours(any_model):
+    ours = normal_modes(any_model)
+    engine = engine_modes(any_model)
+    np.testing.assert_allclose(engine.frequencies_hz, ours.frequencies_hz, rtol=1e-3)
+    assert engine.mode_names == ours.mode_names
+
+
+def test_table4_verified_in_engine_via_cli(tmp_path):
+    runner = CliRunner()
+    drive, wrench = tmp_path / "drive.csv", tmp_path / "engine.csv"
+    r = runner.invoke(app, ["plan", "--duration", str(DURATION), "--ramp", str(RAMP), "--out", str(drive)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["verify", "--drive", str(drive), "--out", str(wrench)])
+    assert r.exit_code == 0, r.output
+    assert "real-time factor" in r.output
+    r = runner.invoke(app, ["compare", "--wrench", str(wrench), "--json"])
+    summary = json.loads(r.output)
+    assert summary["max_difference_pct"] < 0.1
+    assert summary["max_leakage_pct"] < 0.1
+    assert summary["max_phase_error_deg"] < 0.1
+    meta = json.loads((tmp_path / "engine.json").read_text())
+    assert meta["engine"] == "mujoco" and meta["max_constraint_violation_m"] < 1e-9
+    r = runner.invoke(app, ["compare", "--wrench", str(wrench)])
+    assert "diff %" in r.output
+
+
+@pytest.fixture(scope="module")
+def eccentric_runs(eccentric_model):
+    target = default_target()
+    plan = plan_exact(eccentric_model, target, duration=DURATION, ramp=RAMP)
+    engine = run_drive(eccentric_model, plan.time, plan.leg_forces, samples_per_step=1)
+    ours = simulate(eccentric_model, DriveSignal(plan.time, plan.leg_forces), plan.time, rtol=1e-10)
+    return target, plan, engine, ours
+
+
+def test_eccentric_simulator_verified_in_engine(eccentric_runs):
+    target, _, engine, _ = eccentric_runs
+    s = compare_tones(target, engine.time, engine.wrench, ramp=RAMP).summary()
+    assert s["max_difference_pct"] < 0.1 and s["max_leakage_pct"] < 0.1
+
+
+def test_engine_and_own_simulation_agree_sample_by_sample(eccentric_runs):
+    _, _, engine, ours = eccentric_runs
+    peak = np.abs(ours.wrench).max(axis=0)
+    assert np.all(np.abs(engine.wrench - ours.wrench).max(axis=0) < 1e-3 * peak)
+    # the platform follows the same path
+    assert np.abs(engine.platform_pose[:, :3] - ours.pose[:, :3]).max() < 1e-3 * np.abs(ours.pose[:, :3]).max()
+
+
+def test_engine_sign_convention(paper_model):
+    """A constant upward push on all legs accelerates the platform up: the mount is pushed down."""
+    t = np.arange(0, 201) * 5e-5
+    forces = np.ones((t.size, 6)) * np.clip(t / 1e-3, 0, 1)[:, None]
+    run = run_drive(paper_model, t, forces)
+    assert run.wrench[-1, 2] < 0
+    assert abs(run.wrench[-1, 0]) < 1e-6 * abs(run.wrench[-1, 2])
