@@ -44,10 +44,10 @@ def config_show(config: Optional[Path] = ConfigOption):
     typer.echo(describe(load_model(config)))
 
 
-def _modes_table(freqs, names, reference_rows) -> str:
+def _modes_table(freqs, names, reference_rows, label="microvib") -> str:
     head = "mode        " + "".join(f"{f'f{i + 1}':>9}" for i in range(6))
     lines = [head, "name        " + "".join(f"{n:>9}" for n in names)]
-    lines.append("microvib    " + "".join(f"{f:9.3f}" for f in freqs))
+    lines.append(f"{label:<12}" + "".join(f"{f:9.3f}" for f in freqs))
     for label, ref in reference_rows:
         lines.append(f"{label:<12}" + "".join(f"{f:9.2f}" for f in ref))
         lines.append(f"{'  diff %':<12}" + "".join(f"{100 * (a - b) / b:9.2f}" for a, b in zip(freqs, ref)))
@@ -83,7 +83,7 @@ def modes(config: Optional[Path] = ConfigOption,
         return
     typer.echo(f"Normal modes ({engine}) of {loaded.source}")
     refs = [("paper theory", PAPER_THEORETICAL_HZ), ("paper NASTRAN", PAPER_NASTRAN_HZ)] if config is None else []
-    typer.echo(_modes_table(result.frequencies_hz, result.mode_names, refs))
+    typer.echo(_modes_table(result.frequencies_hz, result.mode_names, refs, label=engine))
     typer.echo("\nMode shapes (columns; rows x [m], y [m], z [m], gamma, beta, alpha [rad]; largest entry 1):")
     with np.printoptions(precision=3, suppress=True, floatmode="fixed"):
         typer.echo(str(result.mode_shapes))
