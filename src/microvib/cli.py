@@ -306,5 +306,21 @@ def frf(config: Optional[Path] = ConfigOption,
         typer.echo(f"wrote {out}")
 
 
+@app.command()
+@user_errors
+def reproduce(out: Path = typer.Option(Path("microvib-out"), "--out", file_okay=False,
+                                       help="Folder for report.html, figures, CSV tables and summary.json.")):
+    """Reproduce the paper end to end on the built-in model: modes, planning, simulation, engine, report."""
+    from .report import reproduce as run
+    summary = run(out, progress=lambda msg: typer.echo(msg, err=True))
+    t5 = summary["table5"]
+    typer.echo(f"Table 3: microvib {', '.join(f'{f:.3f}' for f in summary['table3']['microvib_hz'])} Hz")
+    typer.echo(f"Table 5: max difference: paper printed {t5['paper_printed_max_pct']:.2f} %, paper's method re-run "
+               f"{t5['paper_method_rerun']['max_difference_pct']:.3g} %, exact in microvib "
+               f"{t5['exact_microvib']['max_difference_pct']:.3g} %"
+               + (f", exact in MuJoCo {t5['exact_mujoco']['max_difference_pct']:.3g} %" if t5["exact_mujoco"] else ""))
+    typer.echo(f"report: {out / 'report.html'}")
+
+
 def main():  # pragma: no cover
     app()

@@ -1,0 +1,135 @@
+"""Figures (matplotlib). Each function returns a Figure and never calls ``plt.show()``.
+
+Plotting is at the edge: the physics modules never import this one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .kinematics import platform_kinematics
+from .model import Simulator
+from .targets import CHANNELS, UNITS
+
+
+def _legs_3d(ax, model: Simulator, pose=None, color="C0", alpha=1.0, label=None):
+    kin = platform_kinematics(model, np.zeros(6) if pose is None else pose)
+    top, base = kin.joints[0], model.base_joints
+    ring = np.vstack([top, top[:1]])
+    ax.plot(ring[:, 0], ring[:, 1], ring[:, 2], color=color, alpha=alpha, lw=2, label=label)
+    bring = np.vstack([base, base[:1]])
+    ax.plot(bring[:, 0], bring[:, 1], bring[:, 2], color="0.4", alpha=alpha, lw=1.5)
+    for i in range(6):
+        ax.plot(*np.column_stack([base[i], top[i]]), color=color, alpha=alpha, lw=1.2)
+    return kin
+
+
+def geometry_figure(model: Simulator) -> Figure:
+    """Isometric and top views of the simulator with leg numbers (the paper's Figure 4)."""
+    fig = Figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    kin = _legs_3d(ax, model)
+    ax.set_title("isometric view")
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+    ax.set_box_aspect((1, 1, 0.7))
+    top = fig.add_subplot(1, 2, 2)
+    base, plat = model.base_joints, kin.joints[0]
+    for i in range(6):
+        top.plot([base[i, 0], plat[i, 0]], [base[i, 1], plat[i, 1]], color="C0")
+        top.annotate(f"B{i + 1}", base[i, :2], textcoords="offset points", xytext=(4, 4), color="0.3")
+        top.annotate(f"P{i + 1}", plat[i, :2], textcoords="offset points", xytext=(4, -10), color="C0")
+    top.plot(*np.vstack([base, base[:1]])[:, :2].T, color="0.4", lw=1.5, label="base joints")
+    top.plot(*np.vstack([plat, plat[:1]])[:, :2].T, color="C0", lw=2, label="platform joints")
+    top.set_aspect("equal")
+    top.set_title("top view")
+    top.set_xlabel("x [m]"), top.set_ylabel("y [m]")
+    top.legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def mode_shapes_figure(model: Simulator, modes, scale: float = 0.04) -> Figure:
+    """The six mode shapes as deformed platform and legs over the nominal (the paper's Figure 7)."""
+    fig = Figure(figsize=(12, 7))
+    for j in range(6):
+        ax = fig.add_subplot(2, 3, j + 1, projection="3d")
+        _legs_3d(ax, model, color="0.7", alpha=0.6)
+        shape = modes.mode_shapes[:, j]
+        _legs_3d(ax, model, pose=scale * shape / np.max(np.abs(shape)), color="C3", label="deformed")
+        ax.set_title(f"mode {j + 1}: {modes.mode_names[j]}, {modes.frequencies_hz[j]:.2f} Hz", fontsize=9)
+        ax.set_axis_off()
+        ax.set_box_aspect((1, 1, 0.7))
+    fig.suptitle(f"mode shapes (exaggerated: largest motion {scale:g} m or rad)")
+    fig.tight_layout()
+    return fig
+
+
+def time_domain_figure(time, series: dict, window=None) -> Figure:
+    """Six channels in the time domain, one line per entry of ``series`` (the paper's Figure 10).
+
+    Parameters
+    ----------
+    series : dict[str, ndarray (n, 6)]
+        Label -> wrench.
+    window : (float, float), optional
+        Time span shown. [s]
+    """
+    fig = Figure(figsize=(12, 8))
+    axes = fig.subplots(3, 2, sharex=True).T.ravel()
+    keep = slice(None) if window is None else (time >= window[0]) & (time <= window[1])
+    styles = ["-", "--", ":"]
+    for c, ax in enumerate(axes):
+        for k, (label, w) in enumerate(series.items()):
+            ax.plot(time[keep], w[keep, c], styles[k % 3], lw=1.2, label=label)
+        ax.set_ylabel(f"{CHANNELS[c]} [{UNITS[c]}]")
+        ax.grid(alpha=0.3)
+    axes[2].set_xlabel("time [s]"), axes[5].set_xlabel("time [s]")
+    axes[0].legend(fontsize=8, loc="upper right")
+    fig.suptitle("base wrench on the mount, time domain")
+    fig.tight_layout()
+    return fig
+
+
+def frequency_domain_figure(spectra: dict, target=None, fmax: float = 300.0) -> Figure:
+    """Six amplitude spectra (the paper's Figure 11); the target tones as markers.
+
+    Parameters
+    ----------
+    spectra : dict[str, (freqs (m,), amplitude (m, 6))]
+    target : ToneTable, optional
+    """
+    fig = Figure(figsize=(12, 8))
+    axes = fig.subplots(3, 2, sharex=True).T.ravel()
+    for c, ax in enumerate(axes):
+        for k, (label, (f, a)) in enumerate(spectra.items()):
+            keep = f <= fmax
+            ax.semilogy(f[keep], np.maximum(a[keep, c], 1e-12), lw=1.0, label=label, alpha=0.9 - 0.2 * k)
+        if target is not None:
+            nz = target.amplitudes[:, c] > 0
+            ax.plot(target.frequencies[nz], target.amplitudes[nz, c], "kx", ms=8, label="target tones")
+        ax.set_ylabel(f"|{CHANNELS[c]}| [{UNITS[c]}]")
+        ax.set_ylim(1e-9, 10)
+        ax.grid(alpha=0.3)
+    axes[2].set_xlabel("frequency [Hz]"), axes[5].set_xlabel("frequency [Hz]")
+    axes[0].legend(fontsize=8, loc="lower right")
+    fig.suptitle("base wrench on the mount, amplitude spectrum (Hann window, steady part)")
+    fig.tight_layout()
+    return fig
+
+
+def legs_figure(time, forces, strokes) -> Figure:
+    """Leg force and stroke signals with their peaks."""
+    fig = Figure(figsize=(12, 6))
+    ax_f, ax_s = fig.subplots(2, 1, sharex=True)
+    for i in range(6):
+        ax_f.plot(time, forces[:, i], lw=0.8, label=f"leg {i + 1} (peak {np.abs(forces[:, i]).max():.3g} N)")
+        ax_s.plot(time, 1e6 * strokes[:, i], lw=0.8,
+                  label=f"leg {i + 1} (peak {1e6 * np.abs(strokes[:, i]).max():.3g} µm)")
+    ax_f.set_ylabel("leg force [N]"), ax_s.set_ylabel("stroke [µm]"), ax_s.set_xlabel("time [s]")
+    for ax in (ax_f, ax_s):
+        ax.legend(fontsize=7, ncol=3, loc="upper right")
+        ax.grid(alpha=0.3)
+    fig.suptitle("planned drive: leg forces and strokes")
+    fig.tight_layout()
+    return fig
