@@ -49,18 +49,19 @@ def geometry_figure(model: Simulator) -> Figure:
     return fig
 
 
-def mode_shapes_figure(model: Simulator, modes, scale: float = 0.04) -> Figure:
+def mode_shapes_figure(model: Simulator, modes, translation: float = 0.04, rotation: float = 0.3) -> Figure:
     """The six mode shapes as deformed platform and legs over the nominal (the paper's Figure 7)."""
     fig = Figure(figsize=(12, 7))
     for j in range(6):
         ax = fig.add_subplot(2, 3, j + 1, projection="3d")
         _legs_3d(ax, model, color="0.7", alpha=0.6)
         shape = modes.mode_shapes[:, j]
-        _legs_3d(ax, model, pose=scale * shape / np.max(np.abs(shape)), color="C3", label="deformed")
+        exaggerate = np.array([translation] * 3 + [rotation] * 3)
+        _legs_3d(ax, model, pose=exaggerate * shape / np.max(np.abs(shape)), color="C3", label="deformed")
         ax.set_title(f"mode {j + 1}: {modes.mode_names[j]}, {modes.frequencies_hz[j]:.2f} Hz", fontsize=9)
         ax.set_axis_off()
         ax.set_box_aspect((1, 1, 0.7))
-    fig.suptitle(f"mode shapes (exaggerated: largest motion {scale:g} m or rad)")
+    fig.suptitle(f"mode shapes, exaggerated: a unit entry drawn as {translation:g} m or {rotation:g} rad")
     fig.tight_layout()
     return fig
 

@@ -181,14 +181,15 @@ def _html(model, loaded, ours, engine_m, target, t5_rows, cmp_sim, cmp_eng, cmp_
            ["microvib vs NASTRAN [%]"] + [pct(a, b) for a, b in zip(ours.frequencies_hz, PAPER_NASTRAN_HZ)]]
     coords = ["x", "y", "z", "γ", "β", "α"]
     shapes = [[coords[i]] + list(ours.mode_shapes[i]) + list(PAPER_MODE_SHAPES[i]) for i in range(6)]
-    model_rows = [["R_p, R_b, H [m]", f"{model.platform_joints[0, :2].tolist()}"],
+    model_rows = [["model file", loaded.source],
+                  ["R_p, R_b, H [m]", f"{np.linalg.norm(model.platform_joints[0, :2]):.6g}, "
+                                      f"{np.linalg.norm(model.base_joints[0, :2]):.6g}, {model.platform_origin[2]:.6g}"],
                   ["platform mass [kg]", f"{model.platform_mass}"], ["platform centroid in {P} [m]", str(model.platform_com.tolist())],
                   ["platform inertia about centroid [kg m²]", str(np.diag(model.platform_inertia).tolist())],
                   ["upper leg: mass [kg], centroid from P_i [m], I_r [kg m²]", f"{model.upper_mass}, {model.upper_com}, {model.upper_inertia}"],
                   ["lower leg: mass [kg], centroid from B_i [m], I_t [kg m²]", f"{model.lower_mass}, {model.lower_com}, {model.lower_inertia}"],
                   ["stiffness k [N/m], damping c [N s/m]", f"{model.stiffness}, {model.damping}"],
                   ["nominal leg length [m]", f"{model.nominal_leg_lengths[0]:.6f}"]]
-    model_rows[0] = ["model file", loaded.source]
     t4 = [[f] + list(target.amplitudes[k]) for k, f in enumerate(target.frequencies)]
     legs = [[l["leg"], l["peak_force_n"], 1e6 * l["peak_stroke_m"], 1e3 * l["peak_velocity_m_s"]] for l in summary["legs"]]
     s_sim, s_paper = cmp_sim.summary(), cmp_paper.summary()
