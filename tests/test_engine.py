@@ -76,3 +76,13 @@ def test_engine_sign_convention(paper_model):
     run = run_drive(paper_model, t, forces)
     assert run.wrench[-1, 2] < 0
     assert abs(run.wrench[-1, 0]) < 1e-6 * abs(run.wrench[-1, 2])
+
+
+def test_engine_state_closes_the_loops(eccentric_model):
+    """The mapped joint positions satisfy the engine's spherical-joint constraints (checks the frames)."""
+    from microvib.engine import build, engine_state
+    m, d = build(eccentric_model)
+    pose = np.array([[1e-3, -2e-3, 1.5e-3, 0.01, -0.02, 0.015]])
+    d.qpos[:] = engine_state(eccentric_model, pose)[0]
+    mujoco.mj_forward(m, d)
+    assert np.abs(d.efc_pos[:d.ne]).max() < 1e-12

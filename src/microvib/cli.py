@@ -322,5 +322,15 @@ def reproduce(out: Path = typer.Option(Path("microvib-out"), "--out", file_okay=
     typer.echo(f"report: {out / 'report.html'}")
 
 
+@app.command()
+def bench(as_json: bool = typer.Option(False, "--json", help="Print a JSON object instead of text."),
+          long_minutes: list[float] = typer.Option([0.25, 1.0], "--long-minutes",
+                                                   help="Wheel run-up lengths to plan [min].")):
+    """Measure speed: inverse dynamics, planning, engine verification, long runs (a few minutes)."""
+    from .bench import format_benchmarks, run_benchmarks
+    result = run_benchmarks(progress=lambda msg: typer.echo(msg, err=True), long_minutes=tuple(long_minutes))
+    typer.echo(json.dumps(result, indent=2) if as_json else format_benchmarks(result))
+
+
 def main():  # pragma: no cover
     app()

@@ -141,18 +141,30 @@ def inverse_dynamics(model: Simulator, pose, twist, twist_rate) -> np.ndarray:
     return newton_euler(model, pose, twist, twist_rate).leg_forces
 
 
-def base_wrench(model: Simulator, pose, twist, twist_rate) -> np.ndarray:
-    """Wrench of the simulator on its mount, about the mount point (eqs. 59-60), shape (n, 6).
+def mount_wrench(model: Simulator, loads: JointLoads) -> np.ndarray:
+    """Wrench on the mount about the mount point from the joint loads (eqs. 59-60), shape (n, 6).
 
-    ``[Fx, Fy, Fz, Mx, My, Mz]`` [N, N m], the sum over legs of minus the
-    universal-joint force and moment. Sign: see the module docstring.
+    The sum over legs of minus the universal-joint force and moment.
     """
-    loads = newton_euler(model, pose, twist, twist_rate)
     arm = model.base_joints - model.mount_point
     force = -loads.ujoint_forces.sum(axis=1)                                          # eq. (59)
     moment = -(cross(arm, loads.ujoint_forces)
                + loads.ujoint_moments[..., None] * loads.ujoint_axes).sum(axis=1)      # eq. (60)
     return np.concatenate([force, moment], axis=1)
+
+
+def base_wrench(model: Simulator, pose, twist, twist_rate) -> np.ndarray:
+    """Wrench of the simulator on its mount, about the mount point (eqs. 59-60), shape (n, 6).
+
+    ``[Fx, Fy, Fz, Mx, My, Mz]`` [N, N m]. Sign: see the module docstring.
+    """
+    return mount_wrench(model, newton_euler(model, pose, twist, twist_rate))
+
+
+def inverse_dynamics_and_wrench(model: Simulator, pose, twist, twist_rate):
+    """Leg forces (n, 6) [N] and base wrench (n, 6) [N, N m] from one Newton-Euler pass."""
+    loads = newton_euler(model, pose, twist, twist_rate)
+    return loads.leg_forces, mount_wrench(model, loads)
 
 
 def _leg_mass_matrices(model: Simulator, kin: PlatformKinematics) -> np.ndarray:
@@ -263,13 +275,35 @@ def momentum_matrix(model: Simulator, pose) -> np.ndarray:
     constant ``-A(0)`` is the map from platform acceleration to base wrench
     (the paper's ``Theta`` of eq. 68, up to the sign of the wrench).
     """
-    pose = as_samples(pose, 6, "pose")
-    n = pose.shape[0]
-    eye = np.eye(6)
-    # momentum() is linear in the twist: evaluate it on the six unit twists.
-    reps = np.repeat(pose, 6, axis=0)
-    cols = momentum(model, reps, np.tile(eye, (n, 1))).reshape(n, 6, 6)
-    return np.swapaxes(cols, 1, 2)
+    kin = platform_kinematics(model, pose)
+    n = kin.origin.shape[0]
+    O = model.mount_point
+    m = model.platform_mass
+    rc = kin.rotation @ model.platform_com
+    S = skew(rc)
+    D = skew(kin.origin + rc - O)
+    inertia = kin.rotation @ model.platform_inertia @ np.swapaxes(kin.rotation, 1, 2)
+    A = np.zeros((n, 6, 6))
+    # platform: v_c = v - skew(R c) omega
+    A[:, :3, :3] = m * np.eye(3)
+    A[:, :3, 3:] = -m * S
+    A[:, 3:, :3] = m * D
+    A[:, 3:, 3:] = -m * D @ S + inertia
+    # legs: centroid velocities and leg angular velocity are linear in the joint velocity v_p (eqs. 11, 17, 20)
+    u, length = kin.leg_axes, kin.leg_lengths[..., None, None]
+    transverse = np.eye(3) - u[..., :, None] * u[..., None, :]
+    j_upper = np.eye(3) - model.upper_com / length * transverse
+    j_lower = model.lower_com / length * transverse
+    mu, ml = model.upper_mass, model.lower_mass
+    upper = kin.joints - model.upper_com * u
+    lower = model.base_joints + model.lower_com * u
+    linear = mu * j_upper + ml * j_lower
+    angular = (mu * skew(upper - O) @ j_upper + ml * skew(lower - O) @ j_lower
+               + model.leg_inertia_sum / length * skew(u))
+    Jp = joint_jacobians(kin)
+    A[:, :3] += np.einsum("nkab,nkbj->naj", linear, Jp)
+    A[:, 3:] += np.einsum("nkab,nkbj->naj", angular, Jp)
+    return A
 
 
 def wrench_matrix(model: Simulator) -> np.ndarray:

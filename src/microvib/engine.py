@@ -262,3 +262,29 @@ def engine_modes(model: Simulator) -> Modes:
     share = np.abs(energy) / np.abs(energy).sum(axis=0)
     names = tuple(COORDINATE_MODE_NAMES[k] for k in np.argmax(share, axis=0))
     return Modes(freqs, shapes, names, share)
+
+
+def engine_state(model: Simulator, pose) -> np.ndarray:
+    """Engine joint positions ``qpos`` (n, nq) for platform poses (n, 6), legs closed on the platform.
+
+    Platform slides from the translation, ball quaternion from ``R``; per leg
+    the two universal-joint angles ``(a, b)`` with leg axis
+    ``R_leg Rx(a) Ry(b) e_z`` and the slide from the length change.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from .kinematics import as_samples, platform_kinematics, rotation_matrix
+
+    pose = as_samples(pose, 6, "pose")
+    kin = platform_kinematics(model, pose)
+    n = pose.shape[0]
+    qpos = np.zeros((n, 7 + 3 * N_LEGS))
+    qpos[:, :3] = pose[:, :3]
+    xyzw = Rotation.from_matrix(rotation_matrix(pose[:, 3:])).as_quat()
+    qpos[:, 3:7] = xyzw[:, [3, 0, 1, 2]]
+    for i in range(N_LEGS):
+        local = kin.leg_axes[:, i] @ _leg_frame(model, i)
+        qpos[:, 7 + 3 * i] = np.arctan2(-local[:, 1], local[:, 2])
+        qpos[:, 8 + 3 * i] = np.arcsin(np.clip(local[:, 0], -1, 1))
+        qpos[:, 9 + 3 * i] = kin.leg_lengths[:, i] - model.nominal_leg_lengths[i]
+    return qpos

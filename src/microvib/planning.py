@@ -38,7 +38,7 @@ import numpy as np
 from scipy.integrate import cumulative_trapezoid
 from scipy.interpolate import make_interp_spline
 
-from .dynamics import base_wrench, damping_matrix, inverse_dynamics, mass_matrix, momentum_matrix, \
+from .dynamics import base_wrench, damping_matrix, inverse_dynamics_and_wrench, mass_matrix, momentum_matrix, \
     stiffness_matrix, wrench_matrix
 from .errors import LimitError, MicrovibError
 from .kinematics import leg_jacobian, platform_kinematics, pose_rate_from_twist
@@ -198,7 +198,8 @@ def plan_exact(model: Simulator, target, *, sample_rate: float = 20_000.0, durat
     B2 = T / (3 * np.pi) * np.sin(x) ** 3                   # int_0^t b2
     int_B2 = 4 * T**2 / (9 * np.pi**2)                      # int_0^T B2
     a = -impulse_target[-1] / B1[-1]                        # zero net impulse: h(T) = 0
-    c = np.zeros(6)
+    # Zero net displacement to first order: int_0^T h dt = 0 (h = A0 nu); the loop below fixes the rest.
+    c = -(_integrate_samples(t, impulse_target)[-1] + a * T**2 / 4) / int_B2
     A0 = momentum_matrix(model, np.zeros(6))[0]
 
     pose = np.zeros((n, 6))
@@ -233,8 +234,9 @@ def plan_exact(model: Simulator, target, *, sample_rate: float = 20_000.0, durat
         lambda q, v, w: np.linalg.solve(momentum_matrix(model, q),
                                         (base_wrench(model, q, v, np.zeros_like(v)) - w)[..., None])[..., 0],
         n, pose, twist, w_total)
-    forces = _chunked(lambda q, v, a_: inverse_dynamics(model, q, v, a_), n, pose, twist, twist_rate)
-    wrench = _chunked(lambda q, v, a_: base_wrench(model, q, v, a_), n, pose, twist, twist_rate)
+    both = _chunked(lambda q, v, a_: np.concatenate(inverse_dynamics_and_wrench(model, q, v, a_), axis=1),
+                    n, pose, twist, twist_rate)
+    forces, wrench = both[:, :6], both[:, 6:]
     peak = np.max(np.abs(w_target), axis=0)
     diagnostics = {
         "iterations": iterations,
@@ -266,8 +268,9 @@ def plan_paper(model: Simulator, target, *, sample_rate: float = 20_000.0, durat
     accel = np.linalg.solve(wrench_matrix(model), w_target.T).T          # eq. (70)
     twist = cumulative_trapezoid(accel, t, axis=0, initial=0.0)          # eq. (71)
     pose = cumulative_trapezoid(twist, t, axis=0, initial=0.0)
-    forces = _chunked(lambda q, v, a_: inverse_dynamics(model, q, v, a_), n, pose, twist, accel)   # eq. (72)
-    wrench = _chunked(lambda q, v, a_: base_wrench(model, q, v, a_), n, pose, twist, accel)
+    both = _chunked(lambda q, v, a_: np.concatenate(inverse_dynamics_and_wrench(model, q, v, a_), axis=1),
+                    n, pose, twist, accel)                                                   # eq. (72)
+    forces, wrench = both[:, :6], both[:, 6:]
     diagnostics = {"final_pose": pose[-1].tolist(), "final_twist": twist[-1].tolist()}
     return Plan(Trajectory(t, pose, twist, accel, forces, wrench), w_target, np.zeros_like(w_target),
                 "paper", sample_rate, t[-1], ramp, diagnostics)
