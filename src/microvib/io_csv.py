@@ -122,13 +122,19 @@ def read_tone_table(path) -> ToneTable:
     return ToneTable(freqs, amps, phases)
 
 
-def read_sampled_target(path) -> SampledTarget:
-    """Read a time series ``time,Fx,...,Mz``, uniformly sampled."""
-    header, data, lines = _read_rows(path, ("time",) + CHANNELS)
+def _read_time_series(path, columns):
+    """Uniformly sampled ``time`` plus ``columns``: (time (n,), values (n, k))."""
+    header, data, lines = _read_rows(path, ("time",) + tuple(columns))
     col = {name: j for j, name in enumerate(header)}
     time = data[:, col["time"]]
     _uniform_time(path, time, lines)
-    return SampledTarget(time - time[0], data[:, [col[c] for c in CHANNELS]])
+    return time, data[:, [col[c] for c in columns]]
+
+
+def read_sampled_target(path) -> SampledTarget:
+    """Read a time series ``time,Fx,...,Mz``, uniformly sampled."""
+    time, values = _read_time_series(path, CHANNELS)
+    return SampledTarget(time - time[0], values)
 
 
 def read_target(path):
@@ -152,20 +158,12 @@ def default_target() -> ToneTable:
 
 def read_drive(path):
     """Read ``time,f1,...,f6``; returns (time (n,), forces (n, 6))."""
-    header, data, lines = _read_rows(path, ("time",) + LEG_COLUMNS)
-    col = {name: j for j, name in enumerate(header)}
-    time = data[:, col["time"]]
-    _uniform_time(path, time, lines)
-    return time, data[:, [col[c] for c in LEG_COLUMNS]]
+    return _read_time_series(path, LEG_COLUMNS)
 
 
 def read_wrench(path):
     """Read ``time,Fx,...,Mz``; returns (time (n,), wrench (n, 6))."""
-    header, data, lines = _read_rows(path, ("time",) + CHANNELS)
-    col = {name: j for j, name in enumerate(header)}
-    time = data[:, col["time"]]
-    _uniform_time(path, time, lines)
-    return time, data[:, [col[c] for c in CHANNELS]]
+    return _read_time_series(path, CHANNELS)
 
 
 @contextlib.contextmanager
