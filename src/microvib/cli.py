@@ -140,7 +140,8 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False, help="Drive CSV 
     if method not in planners:
         raise MicrovibError(f"--method must be one of {', '.join(planners)}, got {method!r}")
     typer.echo(f"planning ({method}) {duration:g} s at {sample_rate:g} Hz ...", err=True)
-    result = planners[method](model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp)
+    result = planners[method](model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp,
+                              progress=lambda msg: typer.echo(f"  {msg}", err=True))
     check_limits(model, result, getattr(tgt, "frequencies", None))
     forces = compensate_zero_order_hold(result.leg_forces, sample_rate) if zoh else result.leg_forces
     legs = result.leg_summary(model) if method != "frf" else [
