@@ -44,8 +44,6 @@ def reference_inverse_dynamics(model, pose, twist, twist_rate):
             vp = v + np.cross(w, r)
             ap = dv + np.cross(dw, r) + np.cross(w, np.cross(w, r))
             Ld = float(u @ vp)
-            # leg angular velocity from the transverse joint velocity
-            om = np.cross(u, vp) / L
             # axis rate and the time derivative of om by the quotient rule
             ud = (vp - Ld * u) / L
             Ldd = float(ud @ vp + u @ ap)

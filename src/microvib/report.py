@@ -8,7 +8,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 import time as _time
 from importlib import resources
 from pathlib import Path
