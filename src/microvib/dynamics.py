@@ -37,12 +37,30 @@ def _dot(a, b):
     return np.einsum("...i,...i->...", a, b)
 
 
+def _platform_inertia_in_base(model: Simulator, kin: PlatformKinematics) -> np.ndarray:
+    """Platform inertia about its centroid in {B} axes, ``R I R^T``, shape (n, 3, 3)."""
+    return kin.rotation @ model.platform_inertia @ np.swapaxes(kin.rotation, 1, 2)
+
+
+def _leg_centroid_jacobians(model: Simulator, kin: PlatformKinematics):
+    """``E3 - n n^T`` and the maps from joint velocity to upper and lower centroid velocity.
+
+    Returns three arrays of shape (n, 6, 3, 3): the transverse projector,
+    ``^{rci}J_pi`` (eq. 17) and ``^{tci}J_pi`` (eq. 20).
+    """
+    u, length = kin.leg_axes, kin.leg_lengths[..., None, None]
+    transverse = np.eye(3) - u[..., :, None] * u[..., None, :]               # E3 - n n^T
+    j_upper = np.eye(3) - model.upper_com / length * transverse              # eq. (17)
+    j_lower = model.lower_com / length * transverse                          # eq. (20)
+    return transverse, j_upper, j_lower
+
+
 def _platform_terms(model: Simulator, kin: PlatformKinematics, twist, twist_rate):
     """Centroid offset ``R c``, centroid acceleration (eq. 23, corrected), inertia in {B} and ``dH_c/dt``."""
     w, dw = twist[:, 3:], twist_rate[:, 3:]
     rc = kin.rotation @ model.platform_com                                   # R c
     a_c = twist_rate[:, :3] + cross(dw, rc) + cross(w, cross(w, rc))  # eq. (23) as NOTES.md corrects it
-    inertia = kin.rotation @ model.platform_inertia @ np.swapaxes(kin.rotation, 1, 2)
+    inertia = _platform_inertia_in_base(model, kin)
     iw = np.einsum("nij,nj->ni", inertia, w)
     dH = np.einsum("nij,nj->ni", inertia, dw) + cross(w, iw)              # Euler, eq. (44)
     return rc, a_c, inertia, dH
@@ -169,10 +187,8 @@ def inverse_dynamics_and_wrench(model: Simulator, pose, twist, twist_rate):
 
 def _leg_mass_matrices(model: Simulator, kin: PlatformKinematics) -> np.ndarray:
     """``M_leg`` of eq. (32), corrected as NOTES.md states, shape (n, 6, 3, 3)."""
-    u, length = kin.leg_axes, kin.leg_lengths[..., None, None]
-    transverse = np.eye(3) - u[..., :, None] * u[..., None, :]               # E3 - n n^T
-    j_upper = np.eye(3) - model.upper_com / length * transverse              # eq. (17)
-    j_lower = model.lower_com / length * transverse                          # eq. (20)
+    transverse, j_upper, j_lower = _leg_centroid_jacobians(model, kin)
+    length = kin.leg_lengths[..., None, None]
     return (model.upper_mass * np.swapaxes(j_upper, -1, -2) @ j_upper
             + model.lower_mass * np.swapaxes(j_lower, -1, -2) @ j_lower
             + model.leg_inertia_sum / length**2 * transverse)
@@ -191,7 +207,7 @@ def mass_matrix(model: Simulator, pose) -> np.ndarray:
     m = model.platform_mass
     rc = kin.rotation @ model.platform_com
     S = skew(rc)
-    inertia = kin.rotation @ model.platform_inertia @ np.swapaxes(kin.rotation, 1, 2)
+    inertia = _platform_inertia_in_base(model, kin)
     M = np.zeros((n, 6, 6))
     M[:, :3, :3] = m * np.eye(3)
     M[:, :3, 3:] = -m * S
@@ -256,7 +272,7 @@ def momentum(model: Simulator, pose, twist) -> np.ndarray:
     m = model.platform_mass
     rc = kin.rotation @ model.platform_com
     v_c = twist[:, :3] + cross(twist[:, 3:], rc)
-    inertia = kin.rotation @ model.platform_inertia @ np.swapaxes(kin.rotation, 1, 2)
+    inertia = _platform_inertia_in_base(model, kin)
     linear = m * v_c
     angular = cross(kin.origin + rc - O, m * v_c) + np.einsum("nij,nj->ni", inertia, twist[:, 3:])
     mu, ml = model.upper_mass, model.lower_mass
@@ -282,7 +298,7 @@ def momentum_matrix(model: Simulator, pose) -> np.ndarray:
     rc = kin.rotation @ model.platform_com
     S = skew(rc)
     D = skew(kin.origin + rc - O)
-    inertia = kin.rotation @ model.platform_inertia @ np.swapaxes(kin.rotation, 1, 2)
+    inertia = _platform_inertia_in_base(model, kin)
     A = np.zeros((n, 6, 6))
     # platform: v_c = v - skew(R c) omega
     A[:, :3, :3] = m * np.eye(3)
@@ -291,9 +307,7 @@ def momentum_matrix(model: Simulator, pose) -> np.ndarray:
     A[:, 3:, 3:] = -m * D @ S + inertia
     # legs: centroid velocities and leg angular velocity are linear in the joint velocity v_p (eqs. 11, 17, 20)
     u, length = kin.leg_axes, kin.leg_lengths[..., None, None]
-    transverse = np.eye(3) - u[..., :, None] * u[..., None, :]
-    j_upper = np.eye(3) - model.upper_com / length * transverse
-    j_lower = model.lower_com / length * transverse
+    _, j_upper, j_lower = _leg_centroid_jacobians(model, kin)
     mu, ml = model.upper_mass, model.lower_mass
     upper = kin.joints - model.upper_com * u
     lower = model.base_joints + model.lower_com * u
