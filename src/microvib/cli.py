@@ -104,6 +104,29 @@ def _load_target(path, model):
     return read_target(path)
 
 
+class _stage_bar:
+    """A progress bar for ``progress(stage, done, total)`` callbacks: one bar per stage."""
+
+    def __enter__(self):
+        self.bar, self.stage = None, None
+        return self
+
+    def __call__(self, stage, done=None, total=None):
+        if done is None:             # a plain message (the paper and frf planners)
+            return
+        if stage != self.stage:
+            self.close()
+            self.bar, self.stage = _progress_bar(total, stage, unit="samples"), stage
+        self.bar.update(done - self.bar.n)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+    def __exit__(self, *exc):
+        self.close()
+
+
 def _progress_bar(total, desc, unit="s"):
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit=unit, leave=False, disable=None,
@@ -112,7 +135,8 @@ def _progress_bar(total, desc, unit="s"):
 
 @app.command()
 @user_errors
-def plan(out: Path = typer.Option(..., "--out", dir_okay=False, help="Drive CSV to write (time,f1..f6) [s, N]."),
+def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
+                                  help="Drive file to write: CSV (time,f1..f6) [s, N], or .npy (n, 7) for long runs."),
          target: Optional[Path] = TargetOption,
          config: Optional[Path] = ConfigOption,
          sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="Drive sample rate [Hz]."),
@@ -120,15 +144,19 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False, help="Drive CSV 
          ramp: float = typer.Option(0.1, "--ramp", help="Raised-cosine ramp in and out [s]."),
          method: str = typer.Option("exact", "--method",
                                     help="exact (full nonlinear, default), paper (eqs. 61-72) or frf (linear)."),
-         zoh: bool = typer.Option(False, "--zoh", help="Pre-compensate a zero-order-hold DAC (for hardware).")):
+         zoh: bool = typer.Option(False, "--zoh", help="Pre-compensate a zero-order-hold DAC (for hardware; "
+                                                       "holds the whole drive in memory).")):
     """Plan six leg-force signals whose base wrench is the target.
 
-    Writes DRIVE.csv and, beside it, DRIVE.json with the model hash, target,
-    method, sample rate and per-leg peak force, stroke and velocity.
+    Writes DRIVE.csv (or DRIVE.npy) and, beside it, DRIVE.json with the
+    model hash, target, method, sample rate and per-leg peak force, stroke
+    and velocity. The exact method streams: it plans and writes in chunks,
+    so memory does not grow with --duration.
     """
     from .config import load_model
-    from .io_csv import LEG_COLUMNS, sidecar, write_columns, write_json
-    from .planning import check_limits, compensate_zero_order_hold, plan_exact, plan_frequency_domain, plan_paper
+    from .io_csv import LEG_COLUMNS, SeriesWriter, sidecar, write_columns, write_json
+    from .planning import (DriveMonitor, ExactPlanStream, compensate_zero_order_hold, plan_exact,
+                           plan_frequency_domain, plan_paper)
 
     loaded = load_model(config)
     model = loaded.simulator
@@ -139,25 +167,41 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False, help="Drive CSV 
     planners = {"exact": plan_exact, "paper": plan_paper, "frf": plan_frequency_domain}
     if method not in planners:
         raise MicrovibError(f"--method must be one of {', '.join(planners)}, got {method!r}")
+    frequencies = getattr(tgt, "frequencies", None)
+    monitor = DriveMonitor(model, frequencies)
     typer.echo(f"planning ({method}) {duration:g} s at {sample_rate:g} Hz ...", err=True)
-    result = planners[method](model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp,
-                              progress=lambda msg: typer.echo(f"  {msg}", err=True))
-    check_limits(model, result, getattr(tgt, "frequencies", None))
-    forces = compensate_zero_order_hold(result.leg_forces, sample_rate) if zoh else result.leg_forces
-    legs = result.leg_summary(model) if method != "frf" else [
-        {"leg": i + 1, "peak_force_n": float(abs(forces[:, i]).max())} for i in range(6)]
+    with _stage_bar() as progress:
+        if method == "exact" and not zoh:
+            stream = ExactPlanStream(model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp,
+                                     progress=progress)
+            with SeriesWriter(out, LEG_COLUMNS, rows=stream.n) as writer:
+                for chunk in stream:
+                    monitor.update(chunk.trajectory)
+                    writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces)
+            n, diagnostics, planned_duration = stream.n, stream.diagnostics, stream.duration
+        else:
+            result = planners[method](model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp,
+                                      progress=progress)
+            forces = compensate_zero_order_hold(result.leg_forces, sample_rate) if zoh else result.leg_forces
+            if method == "frf":
+                monitor.check = False
+            monitor.update(result.trajectory)
+            write_columns(out, LEG_COLUMNS, result.time, forces)
+            n, diagnostics, planned_duration = result.time.size, result.diagnostics, result.duration
+    legs = monitor.summary() if method != "frf" else [
+        {"leg": i + 1, "peak_force_n": float(monitor.peak_force[i])} for i in range(6)]
     meta = {
         "kind": "microvib drive", "model": loaded.source, "model_sha256": loaded.sha256,
         "target": str(target) if target else "built-in paper Table 4", "method": method,
-        "sample_rate_hz": sample_rate, "duration_s": result.duration, "ramp_s": ramp,
+        "sample_rate_hz": sample_rate, "duration_s": planned_duration, "ramp_s": ramp,
+        "columns": ["time"] + list(LEG_COLUMNS),
         "zero_order_hold_compensated": zoh,
         "reconstruction": "quintic interpolating spline between samples" if not zoh else "zero-order hold",
-        "legs": legs, "diagnostics": result.diagnostics,
+        "legs": legs, "diagnostics": diagnostics,
     }
-    write_columns(out, LEG_COLUMNS, result.time, forces)
     write_json(sidecar(out), meta)
     peak = max(leg["peak_force_n"] for leg in legs)
-    typer.echo(f"wrote {out} and {sidecar(out)}: {result.time.size} samples, peak leg force {peak:.4g} N")
+    typer.echo(f"wrote {out} and {sidecar(out)}: {n} samples, peak leg force {peak:.4g} N")
 
 
 def _write_wrench(out, time, wrench, meta):

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import compiled
 from .kinematics import (PlatformKinematics, as_samples, cross, joint_jacobians,
                          leg_jacobian, leg_kinematics, platform_kinematics, skew)
 from .model import Simulator
@@ -180,9 +181,18 @@ def base_wrench(model: Simulator, pose, twist, twist_rate) -> np.ndarray:
 
 
 def inverse_dynamics_and_wrench(model: Simulator, pose, twist, twist_rate):
-    """Leg forces (n, 6) [N] and base wrench (n, 6) [N, N m] from one Newton-Euler pass."""
-    loads = newton_euler(model, pose, twist, twist_rate)
-    return loads.leg_forces, mount_wrench(model, loads)
+    """Leg forces (n, 6) [N] and base wrench (n, 6) [N, N m] from one Newton-Euler pass.
+
+    The fast path: the same equations as :func:`newton_euler` and
+    :func:`mount_wrench`, compiled per sample (:mod:`microvib.compiled`).
+    """
+    pose = as_samples(pose, 6, "pose")
+    twist = as_samples(twist, 6, "twist")
+    twist_rate = as_samples(twist_rate, 6, "twist_rate")
+    if not pose.shape == twist.shape == twist_rate.shape:
+        raise ValueError(f"pose, twist and twist_rate must have the same number of samples, got "
+                         f"{pose.shape[0]}, {twist.shape[0]}, {twist_rate.shape[0]}")
+    return compiled.inverse_dynamics_and_wrench(model, pose, twist, twist_rate)
 
 
 def _leg_mass_matrices(model: Simulator, kin: PlatformKinematics) -> np.ndarray:

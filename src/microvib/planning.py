@@ -33,15 +33,16 @@ drive between samples by the quintic spline of :mod:`microvib.simulation`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
-from scipy.interpolate import make_interp_spline
 
-from .dynamics import base_wrench, damping_matrix, inverse_dynamics_and_wrench, mass_matrix, momentum_matrix, \
+from . import compiled
+from .dynamics import damping_matrix, inverse_dynamics_and_wrench, mass_matrix, momentum_matrix, \
     stiffness_matrix, wrench_matrix
 from .errors import LimitError, MicrovibError
-from .kinematics import leg_jacobian, platform_kinematics, pose_rate_from_twist
+from .kinematics import cross, leg_jacobian, platform_kinematics
 from .model import Simulator
 from .simulation import Trajectory
 from .targets import ToneTable
@@ -109,14 +110,9 @@ class Plan:
 
     def leg_summary(self, model: Simulator) -> list[dict]:
         """Per leg: peak force [N], peak stroke (length change) [m], peak velocity [m/s]."""
-        tr = self.trajectory
-        lengths = _chunked(lambda q: platform_kinematics(model, q).leg_lengths, tr.pose.shape[0], tr.pose)
-        stroke = lengths - model.nominal_leg_lengths
-        rate = _chunked(lambda q, v: np.einsum("nij,nj->ni", leg_jacobian(model, q), v), tr.pose.shape[0],
-                        tr.pose, tr.twist)
-        return [{"leg": i + 1, "peak_force_n": float(np.max(np.abs(tr.leg_forces[:, i]))),
-                 "peak_stroke_m": float(np.max(np.abs(stroke[:, i]))),
-                 "peak_velocity_m_s": float(np.max(np.abs(rate[:, i])))} for i in range(6)]
+        monitor = DriveMonitor(model, check=False)
+        monitor.update(self.trajectory)
+        return monitor.summary()
 
 
 def _check_request(target, sample_rate, duration, ramp):
@@ -142,24 +138,285 @@ def _ramped(target, duration, ramp):
     return lambda t: raised_cosine_envelope(t, duration, ramp)[:, None] * target.wrench(t)
 
 
-def _impulse(wrench_fn, t):
-    """``int_0^t w dt`` at the sample times by 3-point Gauss-Legendre per interval, shape (n, 6)."""
-    dt = np.diff(t)
-    increments = np.zeros((t.size - 1, 6))
-    for node, weight in zip(_GAUSS_NODES, _GAUSS_WEIGHTS):
-        increments += weight * wrench_fn(t[:-1] + node * dt)
-    increments *= dt[:, None]
-    return np.concatenate([np.zeros((1, 6)), np.cumsum(increments, axis=0)])
+@lru_cache(maxsize=None)
+def _interval_weights(width: int, position: int) -> np.ndarray:
+    """Weights for ``int_{t_k}^{t_k+1} f dt / dt`` from ``width`` consecutive samples, sample k at ``position``.
+
+    The integral of the polynomial of degree ``width - 1`` through the
+    samples (Lagrange interpolation on the uniform grid): exact for
+    polynomials of that degree. Interior six-point weights are
+    ``(11, -93, 802, 802, -93, 11) / 1440``; the error is
+    ``863/60480 dt^7 f^(6)`` per interval, so a tone at ``f`` sampled at
+    ``fs`` is integrated to a relative ``0.014 (2 pi f/fs)^6``.
+    """
+    nodes = np.arange(width) - position
+    powers = np.arange(width)
+    return np.linalg.solve(nodes[None, :] ** powers[:, None], 1.0 / (powers + 1))
 
 
-def _integrate_samples(t, rate):
-    """``int_0^t rate dt`` through a quintic spline of the samples, shape (n, k)."""
-    spline = make_interp_spline(t, rate, k=min(5, t.size - 1), axis=0).antiderivative()
-    return spline(t) - spline(t[0])
+def _interval_increments(rate: np.ndarray, first: int, stop: int, dt: float) -> np.ndarray:
+    """``int`` of ``rate`` over the intervals ``[k, k+1]``, ``first <= k < stop``, shape (stop - first, c).
+
+    ``rate`` holds consecutive uniform samples (rows); each interval uses the
+    six samples nearest to it (two before, three after), shifted inward at
+    the ends of ``rate``.
+    """
+    m = rate.shape[0]
+    width = min(6, m)
+    ks = np.arange(first, stop)
+    starts = np.clip(ks - (width // 2 - 1), 0, m - width)
+    out = np.empty((ks.size, rate.shape[1]))
+    interior = starts == ks - (width // 2 - 1)
+    lo, hi = (np.argmax(interior), ks.size - np.argmax(interior[::-1])) if interior.any() else (0, 0)
+    weights = _interval_weights(width, width // 2 - 1)
+    if hi > lo:   # contiguous interior run: a sum of shifted slices
+        k_lo = ks[lo] - (width // 2 - 1)
+        acc = weights[0] * rate[k_lo:k_lo + hi - lo]
+        for j in range(1, width):
+            acc += weights[j] * rate[k_lo + j:k_lo + j + hi - lo]
+        out[lo:hi] = acc
+    for idx in [*range(0, lo), *range(hi, ks.size)]:
+        w = _interval_weights(width, int(ks[idx] - starts[idx]))
+        out[idx] = w @ rate[starts[idx]:starts[idx] + width]
+    return out * dt
+
+
+@dataclass(frozen=True)
+class PlanChunk:
+    """Consecutive samples of a streamed plan (see :class:`ExactPlanStream`).
+
+    Attributes
+    ----------
+    start : int
+        Index of the first sample in the whole plan.
+    trajectory : Trajectory
+        Planned motion, leg forces and model base wrench of these samples.
+    target, correction : ndarray, shape (n, 6)
+        Ramped target and rest-to-rest correction. [N, N m]
+    iterations : int
+        Pose iterations this chunk took.
+    """
+
+    start: int
+    trajectory: Trajectory
+    target: np.ndarray
+    correction: np.ndarray
+    iterations: int
+
+
+class ExactPlanStream:
+    """The exact plan of :func:`plan_exact`, produced chunk by chunk in bounded memory.
+
+    Iterating yields :class:`PlanChunk` objects in time order; memory does
+    not grow with the duration (up to ``cache_samples``, the first pass is
+    kept to speed up the second).
+
+    How each chunk is planned: the momentum ``h = -int w`` is integrated
+    across the chunk by three-point Gauss-Legendre (exact for degree 5 per
+    interval) from the running total; the pose is the fixed point of
+    ``q = q_start + int dq/dt(q, A(q)^-1 h)``, integrated by the six-point
+    rule of :func:`_interval_weights` with three samples of look-ahead past
+    the chunk, so that chunk boundaries leave no trace; the accelerations
+    then follow algebraically from the wrench, and the leg forces from the
+    full inverse dynamics (all in :mod:`microvib.compiled`).
+
+    Rest to rest takes a few passes. The first plans the target alone and
+    keeps only its net impulse and where it ends up, ``q_1(T)``; the
+    correction ``a b1 + c b2`` of the module docstring then takes
+    ``a = -2 int w / T`` (so ``h(T) = 0``) and
+    ``c = (A0 q(T) - a T^2/4) / int B2`` (so ``q(T) = 0`` to first order).
+    The correction moves the platform slowly by as much as the uncorrected
+    drift, so a second pass with it refines ``c`` from the pose it ends at
+    (``c += A0 q(T) / int B2``), until the predicted end pose is below
+    ``rest_tol`` of the peak motion (two passes for Table 4); the last pass
+    plans target plus correction and yields the chunks.
+
+    After iteration ``diagnostics`` holds the iterations per chunk, the
+    final pose, the largest model-wrench residual and the correction's size.
+    """
+
+    LOOKAHEAD = 3
+    #: Earlier passes are kept for plans up to this many samples (96 bytes each), to start the next from them.
+    CACHE_SAMPLES = 2_000_000
+    #: Looser pose tolerance for the passes that only find the correction.
+    SEARCH_TOL = 1e-10
+
+    def __init__(self, model: Simulator, target, *, sample_rate: float = 20_000.0, duration: float = 1.0,
+                 ramp: float = 0.1, tol: float = 1e-12, rest_tol: float = 1e-9, max_iter: int = 30,
+                 chunk: int = CHUNK, progress=None):
+        _check_request(target, sample_rate, duration, ramp)
+        self.model, self.sample_rate, self.tol, self.max_iter = model, float(sample_rate), tol, max_iter
+        self.chunk = max(int(chunk), 2 * self.LOOKAHEAD)
+        self.n = int(round(duration * sample_rate)) + 1
+        self.dt = 1.0 / self.sample_rate
+        self.duration = (self.n - 1) * self.dt
+        self.ramp = ramp
+        self.progress = progress
+        self._wrench = _ramped(target, self.duration, ramp)
+        self._A0 = momentum_matrix(model, np.zeros(6))[0]
+        self.diagnostics: dict = {}
+        self._cache = [] if self.n <= self.CACHE_SAMPLES else None
+        self._search_correction(rest_tol)
+
+    # --- pieces shared by all passes
+    def _windows(self):
+        """``(s, e, m)``: chunk samples ``[s, e)`` and look-ahead up to ``m``."""
+        n, s = self.n, 0
+        while s < n:
+            e = min(s + self.chunk, n)
+            if n - e < self.LOOKAHEAD:       # too short a last piece: take it into this chunk
+                e = n
+            yield s, e, min(n, e + self.LOOKAHEAD)
+            s = e
+
+    def _basis(self, t):
+        """``b1, b2``, their integrals ``B1, B2`` from 0, and the integrals of those."""
+        T = self.duration
+        x = np.pi * t / T
+        s2, cx = np.sin(x) ** 2, np.cos(x)
+        B1 = t / 2 - T * np.sin(2 * x) / (4 * np.pi)
+        B2 = T / (3 * np.pi) * np.sin(x) ** 3
+        BB1 = t**2 / 4 - T**2 * (1 - np.cos(2 * x)) / (8 * np.pi**2)
+        BB2 = T**2 / (3 * np.pi**2) * (2 / 3 - cx + cx**3 / 3)
+        return s2, s2 * cx, B1, B2, BB1, BB2
+
+    def _impulse(self, t, impulse_start):
+        """``int_0^t w dt`` over a window from its value at ``t[0]`` (Gauss-Legendre per interval), (m, 6)."""
+        nodes = (t[:-1, None] + _GAUSS_NODES[None, :] * self.dt).ravel()
+        w = self._wrench(nodes).reshape(-1, 3, 6)
+        steps = np.einsum("g,kgc->kc", _GAUSS_WEIGHTS * self.dt, w)
+        return impulse_start + np.concatenate([np.zeros((1, 6)), np.cumsum(steps, axis=0)])
+
+    def _pose(self, t, momentum, pose_start, rate_tail, guess, tol):
+        """Fixed point of the pose over a window: pose, twist, pose rate and the iterations taken.
+
+        The twist and rate returned are those of the last iterate but one,
+        within ``tol`` of the pose returned.
+        """
+        pose, last_change = guess, np.inf
+        for it in range(1, self.max_iter + 1):
+            twist, rate = compiled.twist_from_momentum(self.model, pose, momentum)
+            window = np.concatenate([rate_tail, rate])
+            steps = _interval_increments(window, rate_tail.shape[0], window.shape[0] - 1, self.dt)
+            new_pose = np.empty_like(pose)
+            new_pose[0] = pose_start
+            np.cumsum(steps, axis=0, out=new_pose[1:])
+            new_pose[1:] += pose_start
+            change = np.max(np.abs(new_pose - pose))
+            pose = new_pose
+            self._scale = max(self._scale, float(np.max(np.abs(pose))))
+            # error left in a linearly converging iteration: change q / (1 - q), q the contraction
+            left = change
+            if it > 1:
+                q = min(change / last_change, 0.5)
+                left = change * q / (1 - q)
+            if left <= tol * self._scale:
+                return pose, twist, rate, it
+            last_change = change
+        raise MicrovibError(f"exact planning did not converge in {self.max_iter} iterations at t = {t[0]:.6g} s "
+                            f"(last pose change {change:.3g}); the motion is too large for the model")
+
+    def _walk(self, a, c, tol, guess_shift=None):
+        """Plan the target plus ``a b1 + c b2`` window by window; yields the state of each window.
+
+        With the cache filled by an earlier pass, its impulse is reused and
+        its pose, shifted by the linear response to the change of
+        correction ``guess_shift = (da, dc)``, starts the iteration.
+        """
+        impulse_start, pose_start, rate_tail = np.zeros(6), np.zeros(6), np.zeros((0, 6))
+        cached = self._cache
+        for k, (s, e, m) in enumerate(self._windows()):
+            t = np.arange(s, m) * self.dt
+            b1, b2, B1, B2, BB1, BB2 = self._basis(t)
+            impulse = self._impulse(t, impulse_start) if cached is None else cached[k][0]
+            momentum = -(impulse + B1[:, None] * a + B2[:, None] * c)
+            if cached is None or cached[k][1] is None:    # start from the small-motion pose, q' = A0^-1 h
+                rate = np.concatenate([rate_tail, np.linalg.solve(self._A0, momentum.T).T])
+                steps = _interval_increments(rate, rate_tail.shape[0], rate.shape[0] - 1, self.dt)
+                guess = pose_start + np.concatenate([np.zeros((1, 6)), np.cumsum(steps, axis=0)])
+            else:
+                guess = cached[k][1]
+                da, dc = guess_shift
+                guess = guess - np.linalg.solve(self._A0, (BB1[:, None] * da + BB2[:, None] * dc).T).T
+            pose, twist, rate, iterations = self._pose(t, momentum, pose_start, rate_tail, guess, tol)
+            core = e - s
+            yield k, s, e, t, impulse, pose, twist[:core], b1, b2, iterations
+            if e < self.n:
+                impulse_start, pose_start, rate_tail = impulse[core], pose[core], rate[core - 2:core]
+
+    def _first_order_correction(self):
+        """``a, c`` from the target alone: net impulse and ``int h dt = -int (T - t) w dt`` (first order)."""
+        T, impulse, moment = self.duration, np.zeros(6), np.zeros(6)
+        for s, e, m in self._windows():
+            t = np.arange(s, m) * self.dt
+            h = self._impulse(t, impulse)
+            if self._cache is not None:
+                self._cache.append([h, None])
+            # int over the chunk of the impulse (six-point rule: exact to degree 5 like the Gauss rule)
+            moment += np.sum(_interval_increments(h, 0, e - s if e < self.n else e - s - 1, self.dt), axis=0)
+            impulse = h[e - s] if e < self.n else h[-1]
+            if self.progress is not None:
+                self.progress("target impulse", e, self.n)
+        a = -impulse / (T / 2)                                 # h(T) = 0
+        c = -(moment + a * T**2 / 4) / (4 * T**2 / (9 * np.pi**2))   # int_0^T h dt = 0
+        return a, c
+
+    def _search_correction(self, rest_tol, max_passes=6):
+        """Passes over the whole plan that fix ``a`` and ``c`` (class docstring)."""
+        int_B2 = 4 * self.duration**2 / (9 * np.pi**2)
+        a, c = self._first_order_correction()
+        shift = None
+        self.search = []
+        for p in range(max_passes):
+            self._scale = 1e-300
+            for k, s, e, t, impulse, pose, *_ in self._walk(a, c, self.SEARCH_TOL, shift):
+                if self._cache is not None:
+                    self._cache[k][1] = pose
+                if self.progress is not None:
+                    self.progress(f"correction pass {p + 1}", e, self.n)
+            end = pose[-1]
+            self.search.append(float(np.max(np.abs(end)) / self._scale))
+            new_c = c + self._A0 @ end / int_B2
+            shift = (np.zeros(6), new_c - c)
+            c = new_c
+            if len(self.search) > 1 and self.search[-1] * self.search[-1] / self.search[-2] <= rest_tol:
+                break
+        self.a, self.c, self._shift = a, c, shift
+
+    def __iter__(self):
+        self._scale = 1e-300
+        residual, correction_peak, target_peak, iterations = 0.0, np.zeros(6), np.zeros(6), []
+        for _, s, e, t, _, pose, twist, b1, b2, it in self._walk(self.a, self.c, self.tol, self._shift):
+            core = e - s
+            correction = b1[:core, None] * self.a + b2[:core, None] * self.c
+            w_target = self._wrench(t[:core])
+            w_total = w_target + correction
+            twist_rate, forces, wrench = compiled.twist_rate_for_wrench(self.model, pose[:core], twist, w_total)
+            residual = max(residual, float(np.max(np.abs(wrench - w_total))))
+            correction_peak = np.maximum(correction_peak, np.max(np.abs(correction), axis=0))
+            target_peak = np.maximum(target_peak, np.max(np.abs(w_target), axis=0))
+            iterations.append(it)
+            final = pose[core - 1]
+            yield PlanChunk(s, Trajectory(t[:core], pose[:core], twist, twist_rate, forces, wrench),
+                            w_target, correction, it)
+            if self.progress is not None:
+                self.progress("plan", e, self.n)
+        self.diagnostics = {
+            "correction_passes": len(self.search),
+            "correction_pass_end_pose_relative": self.search,
+            "iterations_per_chunk": [int(min(iterations)), int(max(iterations))],
+            "chunks": len(iterations),
+            "final_pose": final.tolist(),
+            "final_pose_relative": float(np.max(np.abs(final)) / self._scale),
+            "model_wrench_residual": residual / max(float(np.max(target_peak + correction_peak)), 1e-300),
+            "correction_peak": correction_peak.tolist(),
+            "correction_peak_relative": (correction_peak / np.where(target_peak > 0, target_peak, np.inf)).tolist(),
+            "correction_band_hz": [0.0, 2.0 / self.duration],
+        }
 
 
 def plan_exact(model: Simulator, target, *, sample_rate: float = 20_000.0, duration: float = 1.0,
-               ramp: float = 0.1, tol: float = 1e-13, max_iter: int = 30, progress=None) -> Plan:
+               ramp: float = 0.1, tol: float = 1e-12, max_iter: int = 30, progress=None) -> Plan:
     """The drive whose base wrench under the full nonlinear model equals the target.
 
     Parameters
@@ -175,79 +432,23 @@ def plan_exact(model: Simulator, target, *, sample_rate: float = 20_000.0, durat
     tol : float
         Relative convergence tolerance of the pose iteration.
     progress : callable, optional
-        ``progress(stage: str)`` after each iteration.
+        ``progress(stage: str, done: int, total: int)`` in samples after each chunk of each pass.
 
     Returns
     -------
     Plan
         ``diagnostics`` holds the iterations, the final-pose error [m, rad],
         the model wrench residual and the correction's peak per channel.
+        For runs too long to hold in memory use :class:`ExactPlanStream`.
     """
-    _check_request(target, sample_rate, duration, ramp)
-    t = _time_grid(sample_rate, duration)
-    n = t.size
-    T = t[-1]
-    ramped = _ramped(target, T, ramp)
-    w_target = ramped(t)
-    impulse_target = _impulse(ramped, t)
-
-    # Correction basis (see module docstring) and its exact integrals.
-    x = np.pi * t / T
-    b1, b2 = np.sin(x) ** 2, np.sin(x) ** 2 * np.cos(x)
-    B1 = t / 2 - T * np.sin(2 * x) / (4 * np.pi)           # int_0^t b1
-    B2 = T / (3 * np.pi) * np.sin(x) ** 3                   # int_0^t b2
-    int_B2 = 4 * T**2 / (9 * np.pi**2)                      # int_0^T B2
-    a = -impulse_target[-1] / B1[-1]                        # zero net impulse: h(T) = 0
-    # Zero net displacement to first order: int_0^T h dt = 0 (h = A0 nu); the loop below fixes the rest.
-    c = -(_integrate_samples(t, impulse_target)[-1] + a * T**2 / 4) / int_B2
-    A0 = momentum_matrix(model, np.zeros(6))[0]
-
-    pose = np.zeros((n, 6))
-    iterations = 0
-    for outer in range(max_iter):
-        momentum_hist = -(impulse_target + B1[:, None] * a + B2[:, None] * c)
-        for _ in range(max_iter):
-            iterations += 1
-            twist = _chunked(lambda q, h: np.linalg.solve(momentum_matrix(model, q), h[..., None])[..., 0],
-                             n, pose, momentum_hist)
-            rate = _chunked(pose_rate_from_twist, n, pose, twist)
-            new_pose = _integrate_samples(t, rate)
-            change = np.max(np.abs(new_pose - pose))
-            pose = new_pose
-            if progress is not None:
-                progress(f"iteration {iterations}: pose change {change:.3g}")
-            if change <= tol * max(np.max(np.abs(pose)), 1e-300):
-                break
-        else:
-            raise MicrovibError(f"exact planning did not converge in {max_iter} iterations "
-                                f"(last pose change {change:.3g}); the motion is too large for the model")
-        final = pose[-1]
-        scale = max(np.max(np.abs(pose)), 1e-300)
-        if np.max(np.abs(final)) <= 1e-9 * scale or outer == max_iter - 1:
-            break
-        # Zero net displacement: the b2 term moves the end pose by -A0^-1 c int_B2 (to first order).
-        c = c + A0 @ final / int_B2
-
-    correction = b1[:, None] * a + b2[:, None] * c
-    w_total = w_target + correction
-    twist_rate = _chunked(
-        lambda q, v, w: np.linalg.solve(momentum_matrix(model, q),
-                                        (base_wrench(model, q, v, np.zeros_like(v)) - w)[..., None])[..., 0],
-        n, pose, twist, w_total)
-    both = _chunked(lambda q, v, a_: np.concatenate(inverse_dynamics_and_wrench(model, q, v, a_), axis=1),
-                    n, pose, twist, twist_rate)
-    forces, wrench = both[:, :6], both[:, 6:]
-    peak = np.max(np.abs(w_target), axis=0)
-    diagnostics = {
-        "iterations": iterations,
-        "final_pose": final.tolist(),
-        "model_wrench_residual": float(np.max(np.abs(wrench - w_total)) / max(np.max(np.abs(w_total)), 1e-300)),
-        "correction_peak": np.max(np.abs(correction), axis=0).tolist(),
-        "correction_peak_relative": (np.max(np.abs(correction), axis=0) / np.where(peak > 0, peak, np.inf)).tolist(),
-        "correction_band_hz": [0.0, 2.0 / T],
-    }
-    return Plan(Trajectory(t, pose, twist, twist_rate, forces, wrench), w_target, correction, "exact",
-                sample_rate, T, ramp, diagnostics)
+    stream = ExactPlanStream(model, target, sample_rate=sample_rate, duration=duration, ramp=ramp, tol=tol,
+                             max_iter=max_iter, progress=progress)
+    chunks = list(stream)
+    cat = lambda get: np.concatenate([get(c) for c in chunks])   # noqa: E731
+    tr = Trajectory(*(cat(lambda c, f=f: getattr(c.trajectory, f)) for f in
+                      ("time", "pose", "twist", "twist_rate", "leg_forces", "wrench")))
+    return Plan(tr, cat(lambda c: c.target), cat(lambda c: c.correction), "exact", sample_rate,
+                stream.duration, ramp, stream.diagnostics)
 
 
 def plan_paper(model: Simulator, target, *, sample_rate: float = 20_000.0, duration: float = 1.0,
@@ -317,35 +518,63 @@ def plan_frequency_domain(model: Simulator, target: ToneTable, *, sample_rate: f
                 sample_rate, t[-1], ramp, {})
 
 
-def check_limits(model: Simulator, plan: Plan, frequencies=None) -> None:
-    """Raise :class:`LimitError` naming leg, time and driving frequency if a limit is exceeded.
+class DriveMonitor:
+    """Running per-leg peaks of a drive as it is planned, and its actuator limits.
 
-    The driving frequency is the target tone (from ``frequencies`` [Hz], when
-    given) with the largest amplitude in the offending signal, else the peak
-    of its spectrum.
+    Feed it the planned trajectory chunk by chunk (:meth:`update`); it keeps
+    the peak force, stroke (leg length change) and leg velocity of each leg
+    and raises :class:`LimitError` at the first chunk where a leg exceeds
+    the model's ``max_force`` or ``max_stroke``, naming the leg, the time of
+    the chunk's peak and the frequency that drives it: the target tone (from
+    ``frequencies`` [Hz], when given) with the largest amplitude in the
+    offending signal over the chunk, else the peak of its spectrum.
     """
-    checks = []
-    if model.max_force is not None:
-        checks.append(("force", model.max_force, "N", plan.leg_forces))
-    if model.max_stroke is not None:
-        tr = plan.trajectory
-        lengths = _chunked(lambda q: platform_kinematics(model, q).leg_lengths, tr.pose.shape[0], tr.pose)
-        checks.append(("stroke", model.max_stroke, "m", lengths - model.nominal_leg_lengths))
-    for name, limit, unit, signal in checks:
-        peak = np.max(np.abs(signal), axis=0)
-        leg = int(np.argmax(peak / limit))
-        if peak[leg] > limit:
-            k = int(np.argmax(np.abs(signal[:, leg])))
-            if frequencies is not None and len(frequencies):
-                from .spectrum import extract_tones
-                phasors = extract_tones(plan.time, signal[:, leg:leg + 1], np.asarray(frequencies))
-                f_peak = float(np.asarray(frequencies)[int(np.argmax(np.abs(phasors[:, 0])))])
-            else:
-                spectrum = np.abs(np.fft.rfft(signal[:, leg]))
-                freqs = np.fft.rfftfreq(signal.shape[0], 1.0 / plan.sample_rate)
-                f_peak = freqs[1 + int(np.argmax(spectrum[1:]))]
-            raise LimitError(f"leg {leg + 1} exceeds max_{name} = {limit:g} {unit}: peak {peak[leg]:.4g} {unit} "
-                             f"at t = {plan.time[k]:.6f} s, driven mostly by {f_peak:.4g} Hz")
+
+    def __init__(self, model: Simulator, frequencies=None, *, check: bool = True):
+        self.model, self.check = model, check
+        self.frequencies = None if frequencies is None or not len(frequencies) else np.asarray(frequencies)
+        self.peak_force, self.peak_stroke, self.peak_velocity = np.zeros(6), np.zeros(6), np.zeros(6)
+
+    def update(self, trajectory: Trajectory) -> None:
+        kin = platform_kinematics(self.model, trajectory.pose)
+        stroke = kin.leg_lengths - self.model.nominal_leg_lengths
+        velocity = np.einsum("nki,nki->nk", kin.leg_axes, trajectory.twist[:, None, :3]
+                             + cross(trajectory.twist[:, None, 3:], kin.joint_offsets))          # eq. (6)
+        self.peak_force = np.maximum(self.peak_force, np.max(np.abs(trajectory.leg_forces), axis=0))
+        self.peak_stroke = np.maximum(self.peak_stroke, np.max(np.abs(stroke), axis=0))
+        self.peak_velocity = np.maximum(self.peak_velocity, np.max(np.abs(velocity), axis=0))
+        if not self.check:
+            return
+        for name, limit, unit, signal in (("force", self.model.max_force, "N", trajectory.leg_forces),
+                                          ("stroke", self.model.max_stroke, "m", stroke)):
+            if limit is None:
+                continue
+            peak = np.max(np.abs(signal), axis=0)
+            leg = int(np.argmax(peak))
+            if peak[leg] > limit:
+                k = int(np.argmax(np.abs(signal[:, leg])))
+                raise LimitError(f"leg {leg + 1} exceeds max_{name} = {limit:g} {unit}: peak {peak[leg]:.4g} {unit} "
+                                 f"at t = {trajectory.time[k]:.6f} s, driven mostly by "
+                                 f"{self._driving_frequency(trajectory.time, signal[:, leg]):.4g} Hz")
+
+    def _driving_frequency(self, time, signal):
+        if self.frequencies is not None:
+            from .spectrum import extract_tones
+            phasors = extract_tones(time, signal[:, None], self.frequencies)
+            return float(self.frequencies[int(np.argmax(np.abs(phasors[:, 0])))])
+        spectrum = np.abs(np.fft.rfft(signal))
+        freqs = np.fft.rfftfreq(signal.size, time[1] - time[0])
+        return float(freqs[1 + int(np.argmax(spectrum[1:]))])
+
+    def summary(self) -> list[dict]:
+        """Per leg: peak force [N], peak stroke [m], peak velocity [m/s]."""
+        return [{"leg": i + 1, "peak_force_n": float(self.peak_force[i]), "peak_stroke_m": float(self.peak_stroke[i]),
+                 "peak_velocity_m_s": float(self.peak_velocity[i])} for i in range(6)]
+
+
+def check_limits(model: Simulator, plan: Plan, frequencies=None) -> None:
+    """Raise :class:`LimitError` naming leg, time and driving frequency if a limit is exceeded (see :class:`DriveMonitor`)."""
+    DriveMonitor(model, frequencies).update(plan.trajectory)
 
 
 def compensate_zero_order_hold(forces: np.ndarray, sample_rate: float) -> np.ndarray:

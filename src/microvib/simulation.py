@@ -23,8 +23,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
-from .dynamics import base_wrench, forward_dynamics
-from .kinematics import as_samples, pose_rate_from_twist
+from . import compiled
+from .kinematics import as_samples
 from .model import Simulator
 
 
@@ -105,10 +105,10 @@ def simulate(model: Simulator, force, time, *, initial_pose=None, initial_twist=
     if max_step is None:
         max_step = np.inf
 
+    packed = compiled.model_arrays(model)
+
     def rhs(t, y):
-        q, nu = y[None, :6], y[None, 6:]
-        f = np.asarray(force(t), dtype=float)[None, :]
-        return np.concatenate([pose_rate_from_twist(q, nu)[0], forward_dynamics(model, q, nu, f)[0]])
+        return compiled.state_derivative(packed, y, np.asarray(force(t), dtype=float))
 
     states = [np.concatenate([q0, v0])[None, :]]
     # Integrate in chunks so that progress can be reported and memory stays bounded.
@@ -131,5 +131,6 @@ def simulate(model: Simulator, force, time, *, initial_pose=None, initial_twist=
     pose, twist = state[:, :6], state[:, 6:]
     forces = np.asarray(np.stack([force(t) for t in time]) if not isinstance(force, DriveSignal)
                         else force(time), dtype=float)
-    twist_rate = forward_dynamics(model, pose, twist, forces)
-    return Trajectory(time, pose, twist, twist_rate, forces, base_wrench(model, pose, twist, twist_rate))
+    twist_rate = compiled.twist_rate_for_forces(model, pose, twist, forces)
+    _, wrench = compiled.inverse_dynamics_and_wrench(model, pose, twist, twist_rate)
+    return Trajectory(time, pose, twist, twist_rate, forces, wrench)

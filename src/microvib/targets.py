@@ -47,8 +47,10 @@ class ToneTable:
     def wrench(self, t) -> np.ndarray:
         """Target wrench at times ``t``, shape (n, 6)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        arg = 2 * np.pi * self.frequencies[None, :, None] * t[:, None, None] + self.phases[None]
-        return np.sum(self.amplitudes[None] * np.sin(arg), axis=1)
+        # sin(wt + phi) = sin(wt) cos(phi) + cos(wt) sin(phi): two sines per tone, not one per channel
+        wt = np.multiply.outer(t, 2 * np.pi * self.frequencies)
+        return (np.sin(wt) @ (self.amplitudes * np.cos(self.phases))
+                + np.cos(wt) @ (self.amplitudes * np.sin(self.phases)))
 
     @property
     def max_frequency(self) -> float:
