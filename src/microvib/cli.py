@@ -221,29 +221,35 @@ def _drive_meta(drive):
 
 @app.command()
 @user_errors
-def simulate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive CSV (time,f1..f6)."),
-             out: Path = typer.Option(..., "--out", dir_okay=False, help="Wrench CSV to write (time,Fx..Mz)."),
+def simulate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive file: CSV (time,f1..f6) or .npy."),
+             out: Path = typer.Option(..., "--out", dir_okay=False,
+                                      help="Wrench file to write: CSV (time,Fx..Mz) or .npy."),
              config: Optional[Path] = ConfigOption):
     """Full nonlinear forward dynamics from rest under a drive; writes the wrench on the mount.
 
-    The drive is read between samples by a quintic interpolating spline.
+    The drive is read between samples by a quintic interpolating spline. It
+    is read, simulated and written in blocks, so memory does not grow with
+    the drive's length.
     """
     from .config import load_model
-    from .io_csv import read_drive
-    from .simulation import DriveSignal
-    from .simulation import simulate as run
+    from .io_csv import LEG_COLUMNS, SeriesReader, SeriesWriter, sidecar, write_json
+    from .simulation import simulate_blocks
+    from .targets import CHANNELS
 
     loaded = load_model(config)
-    time, forces = read_drive(drive)
-    with _progress_bar(float(time[-1] - time[0]), "simulate") as bar:
-        def progress(t, _last=[time[0]]):
+    reader = SeriesReader(drive, LEG_COLUMNS)
+    with _progress_bar(reader.end_time - reader.start_time, "simulate") as bar, \
+            SeriesWriter(out, CHANNELS, rows=reader.rows) as writer:
+        def progress(t, _last=[reader.start_time]):
             bar.update(t - _last[0])
             _last[0] = t
-        traj = run(loaded.simulator, DriveSignal(time, forces), time, progress=progress)
+        for piece in simulate_blocks(loaded.simulator, reader.blocks(), progress=progress):
+            writer.write(piece.time, piece.wrench)
     meta = {"kind": "microvib wrench", "engine": "microvib", "drive": str(drive), "model": loaded.source,
-            "model_sha256": loaded.sha256, "ramp_s": _drive_meta(drive).get("ramp_s")}
-    _write_wrench(out, traj.time, traj.wrench, meta)
-    typer.echo(f"wrote {out}: {time.size} samples")
+            "model_sha256": loaded.sha256, "ramp_s": _drive_meta(drive).get("ramp_s"),
+            "columns": ["time"] + list(CHANNELS)}
+    write_json(sidecar(out), meta)
+    typer.echo(f"wrote {out}: {reader.rows} samples")
 
 
 @app.command()
@@ -280,7 +286,8 @@ def verify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Driv
 
 @app.command()
 @user_errors
-def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False, help="Wrench CSV (time,Fx..Mz)."),
+def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
+                                        help="Wrench file: CSV (time,Fx..Mz) or .npy."),
             target: Optional[Path] = TargetOption,
             config: Optional[Path] = ConfigOption,
             ramp: Optional[float] = typer.Option(None, "--ramp", help="Ramp to exclude at each end [s]; read from "

@@ -134,3 +134,57 @@ def simulate(model: Simulator, force, time, *, initial_pose=None, initial_twist=
     twist_rate = compiled.twist_rate_for_forces(model, pose, twist, forces)
     _, wrench = compiled.inverse_dynamics_and_wrench(model, pose, twist, twist_rate)
     return Trajectory(time, pose, twist, twist_rate, forces, wrench)
+
+
+#: Drive samples taken from each neighbouring block into a block's own spline.
+#: The quintic interpolating spline's response to a change at one sample
+#: decays by a factor of about 0.43 per sample, so 64 samples make the
+#: block's spline equal to the whole drive's to rounding.
+SPLINE_HALO = 64
+
+
+def simulate_blocks(model: Simulator, blocks, *, rtol: float = 1e-12, atol: float = 1e-16, progress=None):
+    """Simulate from rest under a drive that arrives in consecutive blocks; yield each block's trajectory.
+
+    Memory stays bounded by the block size whatever the drive's length.
+
+    Parameters
+    ----------
+    blocks : iterable of (time (m,), forces (m, 6))
+        Consecutive pieces of one uniformly sampled drive, e.g.
+        :meth:`microvib.io_csv.SeriesReader.blocks`. [s], [N]
+    rtol, atol : float
+        As for :func:`simulate`.
+    progress : callable, optional
+        ``progress(t)`` with the integrator time.
+
+    Yields
+    ------
+    Trajectory
+        The motion and base wrench at the samples of each block, the same
+        (to the integrator's tolerance) as :func:`simulate` on the whole
+        drive: each block reads the drive through a quintic spline over the
+        block and :data:`SPLINE_HALO` samples either side.
+    """
+    pieces = iter(blocks)
+    current = next(pieces, None)
+    before_t, before_f = np.zeros(0), np.zeros((0, 6))
+    state = np.zeros(12)
+    t_end = None
+    while current is not None:
+        following = next(pieces, None)
+        t, f = np.asarray(current[0], dtype=float), as_samples(current[1], 6, "forces")
+        after_t, after_f = (np.zeros(0), np.zeros((0, 6))) if following is None else (
+            np.asarray(following[0][:SPLINE_HALO], dtype=float), as_samples(following[1], 6, "forces")[:SPLINE_HALO])
+        drive = DriveSignal(np.concatenate([before_t, t, after_t]), np.concatenate([before_f, f, after_f]))
+        times = t if t_end is None else np.concatenate([[t_end], t])
+        piece = simulate(model, drive, times, initial_pose=state[:6], initial_twist=state[6:], rtol=rtol, atol=atol,
+                         progress=progress)
+        if t_end is not None:
+            piece = Trajectory(*(getattr(piece, name)[1:] for name in
+                                 ("time", "pose", "twist", "twist_rate", "leg_forces", "wrench")))
+        yield piece
+        state = np.concatenate([piece.pose[-1], piece.twist[-1]])
+        t_end = t[-1]
+        before_t, before_f = t[-SPLINE_HALO:], f[-SPLINE_HALO:]
+        current = following
