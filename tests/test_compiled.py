@@ -78,3 +78,10 @@ def test_wrapper_names_bad_shapes(paper_model):
         compiled.inverse_dynamics_and_wrench(paper_model, np.zeros((3, 6)), np.zeros((2, 6)), np.zeros((3, 6)))
     with pytest.raises(ValueError, match="twist"):
         dyn.inverse_dynamics_and_wrench(paper_model, np.zeros((3, 6)), np.zeros((3, 5)), np.zeros((3, 6)))
+
+
+def test_leg_motion_equals_numpy_kinematics(any_model):
+    q, tw, _ = _motion(9, np.linspace(0.0, 0.2, 800))
+    stroke, rate = compiled.leg_motion(any_model, q, tw)
+    _close(stroke, kin.platform_kinematics(any_model, q).leg_lengths - any_model.nominal_leg_lengths, 1e-12)
+    _close(rate, np.einsum("nij,nj->ni", kin.leg_jacobian(any_model, q), tw), 1e-12)

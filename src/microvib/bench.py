@@ -1,10 +1,12 @@
 """``microvib bench``: measured speed figures (printed, never asserted).
 
-Ratios are measured in the same run so that machine noise cancels.
+Ratios are measured in the same run so that machine noise cancels. Every
+figure is a best of a few repeats where the run is short.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing
 import resource
 import tempfile
@@ -14,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from .config import default_wheel_path, load_model, load_wheel
-from .dynamics import inverse_dynamics_and_wrench
-from .io_csv import LEG_COLUMNS, default_target, write_columns
+from .dynamics import inverse_dynamics_and_wrench, mount_wrench, newton_euler
+from .io_csv import LEG_COLUMNS, SeriesWriter, default_target
 from .kinematics import twist_from_pose_rates
-from .planning import CHUNK, plan_exact
+from .planning import CHUNK, DriveMonitor, ExactPlanStream
 
 
 def _trajectory(n, seed=0):
@@ -41,26 +43,33 @@ def _timed(fn, repeat=1):
 
 
 def inverse_dynamics_rate(model, n) -> float:
-    """Samples per second of exact inverse dynamics plus base wrench, vectorised in chunks."""
+    """Samples per second of the exact inverse dynamics plus base wrench (compiled, all cores)."""
+    _, q, tw, twr = _trajectory(n)
+    inverse_dynamics_and_wrench(model, q[:10], tw[:10], twr[:10])       # compiled already: load it
+    return n / _timed(lambda: inverse_dynamics_and_wrench(model, q, tw, twr), repeat=3 if n <= 100_000 else 1)
+
+
+def numpy_rate(model, n=100_000) -> float:
+    """Samples per second of the same equations vectorised in numpy (``newton_euler`` + ``mount_wrench``)."""
     _, q, tw, twr = _trajectory(n)
 
     def run():
-        for s in range(0, n, 100_000):
-            inverse_dynamics_and_wrench(model, q[s:s + 100_000], tw[s:s + 100_000], twr[s:s + 100_000])
-    return n / _timed(run, repeat=2 if n <= 100_000 else 1)
+        for s in range(0, n, 20_000):
+            mount_wrench(model, newton_euler(model, q[s:s + 20_000], tw[s:s + 20_000], twr[s:s + 20_000]))
+    return n / _timed(run, repeat=2)
 
 
 def per_sample_rate(model, n=2000) -> float:
-    """Samples per second of the same functions called one sample at a time."""
+    """Samples per second of the numpy path called one sample at a time (the per-sample reference)."""
     _, q, tw, twr = _trajectory(n)
 
     def run():
         for k in range(n):
-            inverse_dynamics_and_wrench(model, q[k], tw[k], twr[k])
+            mount_wrench(model, newton_euler(model, q[k], tw[k], twr[k]))
     return n / _timed(run)
 
 
-def mujoco_inverse_rate(model, n=10_000) -> float:
+def mujoco_inverse_rate(model, n=20_000) -> float:
     """Samples per second of MuJoCo's ``mj_inverse`` on the same trajectory, one call per sample."""
     import mujoco
 
@@ -79,47 +88,72 @@ def mujoco_inverse_rate(model, n=10_000) -> float:
             d.qvel[:] = qvel[k]
             d.qacc[:] = qacc[k]
             mujoco.mj_inverse(m, d)
-    return n / _timed(run)
+    return n / _timed(run, repeat=2)
 
 
-def plan_table4_seconds(model, duration=10.0, sample_rate=20_000.0):
-    """Wall seconds from the Table 4 target to a written drive file; also returns the plan."""
-    start = time.perf_counter()
-    plan = plan_exact(model, default_target(), sample_rate=sample_rate, duration=duration, ramp=0.1)
+def plan_to_file(model, target, path, *, sample_rate, duration, ramp):
+    """Plan ``target`` chunk by chunk and write the drive to ``path`` (CSV or .npy), as ``microvib plan`` does."""
+    stream = ExactPlanStream(model, target, sample_rate=sample_rate, duration=duration, ramp=ramp)
+    monitor = DriveMonitor(model)
+    with SeriesWriter(path, LEG_COLUMNS, rows=stream.n) as writer:
+        for chunk in stream:
+            monitor.update(chunk.trajectory)
+            writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces)
+    return stream
+
+
+def plan_table4_seconds(model, suffix, duration=10.0, sample_rate=20_000.0, repeat=2):
+    """Wall seconds from the Table 4 target to a written drive file (best of ``repeat``)."""
     with tempfile.TemporaryDirectory() as tmp:
-        write_columns(Path(tmp) / "drive.csv", LEG_COLUMNS, plan.time, plan.leg_forces)
-    return time.perf_counter() - start, plan
+        return _timed(lambda: plan_to_file(model, default_target(), Path(tmp) / f"drive{suffix}",
+                                           sample_rate=sample_rate, duration=duration, ramp=0.1), repeat=repeat)
 
 
-def _long_run_worker(minutes, queue):
+def peak_rss_mib() -> float:
+    """Peak resident memory of this process. [MiB]
+
+    Linux's ``VmHWM`` belongs to the process image; ``ru_maxrss`` would also
+    count the parent's memory at the fork that started this process.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def _long_run_worker(minutes, suffix, queue):
     model = load_model().simulator
     wheel = load_wheel(default_wheel_path(), model.mount_point)
-    import dataclasses
-
     from .wheel import RPM, SpeedProfile
     duration = 60.0 * minutes
     wheel = dataclasses.replace(wheel, speed=SpeedProfile(0.0, 3000 * RPM, duration))
     start = time.perf_counter()
-    plan = plan_exact(model, wheel, sample_rate=10_000.0, duration=duration, ramp=1.0)
     with tempfile.TemporaryDirectory() as tmp:
-        write_columns(Path(tmp) / "drive.csv", LEG_COLUMNS, plan.time, plan.leg_forces)
+        stream = plan_to_file(model, wheel, Path(tmp) / f"drive{suffix}", sample_rate=10_000.0,
+                              duration=duration, ramp=1.0)
     wall = time.perf_counter() - start
-    queue.put({"minutes": minutes, "wall_s": wall, "s_per_simulated_s": wall / duration,
-               "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
+    queue.put({"minutes": minutes, "format": suffix, "samples": stream.n, "wall_s": wall,
+               "s_per_simulated_s": wall / duration,
+               "peak_rss_mib": peak_rss_mib(),
+               "final_pose_relative": stream.diagnostics["final_pose_relative"],
+               "correction_passes": stream.diagnostics["correction_passes"]})
 
 
-def long_run(minutes) -> dict:
-    """Plan a wheel run-up 0 -> 3000 rpm at 10 kHz in a fresh process; wall time and peak memory."""
+def long_run(minutes, suffix=".npy") -> dict:
+    """Plan a wheel run-up 0 -> 3000 rpm at 10 kHz to a file in a fresh process; wall time and peak memory."""
     ctx = multiprocessing.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_long_run_worker, args=(minutes, queue))
+    proc = ctx.Process(target=_long_run_worker, args=(minutes, suffix, queue))
     proc.start()
     result = queue.get()
     proc.join()
     return result
 
 
-def run_benchmarks(progress=print, long_minutes=(0.25, 1.0)) -> dict:
+def run_benchmarks(progress=print, long_minutes=(1.0, 10.0)) -> dict:
     """All benchmark figures of ``microvib bench``."""
     model = load_model().simulator
     out = {"chunk_samples": CHUNK}
@@ -127,9 +161,10 @@ def run_benchmarks(progress=print, long_minutes=(0.25, 1.0)) -> dict:
     rates = {n: inverse_dynamics_rate(model, n) for n in (10_000, 100_000, 1_000_000)}
     out["inverse_dynamics_samples_per_s_by_n"] = {str(k): v for k, v in rates.items()}
     out["inverse_dynamics_samples_per_s"] = rates[1_000_000]
-    per_sample = per_sample_rate(model)
-    out["per_sample_samples_per_s"] = per_sample
-    out["vs_reference_ratio"] = rates[1_000_000] / per_sample
+    out["numpy_vectorised_samples_per_s"] = numpy_rate(model)
+    out["vs_numpy_vectorised_ratio"] = rates[1_000_000] / out["numpy_vectorised_samples_per_s"]
+    out["per_sample_samples_per_s"] = per_sample_rate(model)
+    out["vs_reference_ratio"] = rates[1_000_000] / out["per_sample_samples_per_s"]
     try:
         progress("MuJoCo mj_inverse ...")
         mj = mujoco_inverse_rate(model)
@@ -137,20 +172,21 @@ def run_benchmarks(progress=print, long_minutes=(0.25, 1.0)) -> dict:
         out["vs_mujoco_ratio"] = rates[1_000_000] / mj
     except ImportError:
         out["mujoco_inverse_samples_per_s"] = out["vs_mujoco_ratio"] = None
-    progress("planning Table 4, 10 s at 20 kHz ...")
-    seconds, plan = plan_table4_seconds(model)
-    out["plan_table4_10s_20khz_s"] = seconds
+    progress("planning Table 4, 10 s at 20 kHz, to CSV and to .npy ...")
+    out["plan_table4_10s_20khz_s"] = plan_table4_seconds(model, ".csv")
+    out["plan_table4_10s_20khz_npy_s"] = plan_table4_seconds(model, ".npy")
     try:
         from .engine import run_drive
-        progress("engine verification (first second of that plan) ...")
-        keep = plan.time <= 1.0
-        run = run_drive(model, plan.time[keep], plan.leg_forces[keep], samples_per_step=2)
+        from .planning import plan_exact
+        progress("engine verification (1 s of Table 4) ...")
+        plan = plan_exact(model, default_target(), sample_rate=20_000.0, duration=1.0, ramp=0.1)
+        run = run_drive(model, plan.time, plan.leg_forces, samples_per_step=2)
         out["verify_realtime_factor"] = run.realtime_factor
     except ImportError:
         out["verify_realtime_factor"] = None
     runs = []
     for minutes in long_minutes:
-        progress(f"wheel run-up, {minutes:g} min at 10 kHz ...")
+        progress(f"wheel run-up, {minutes:g} min at 10 kHz, planned and written in chunks ...")
         runs.append(long_run(minutes))
     out["long_runs"] = runs
     out["long_run_peak_rss_mib"] = runs[-1]["peak_rss_mib"]
@@ -160,18 +196,27 @@ def run_benchmarks(progress=print, long_minutes=(0.25, 1.0)) -> dict:
 
 
 def format_benchmarks(r: dict) -> str:
-    lines = ["exact inverse dynamics + base wrench (vectorised, chunks of 1e5 samples):"]
+    lines = ["exact inverse dynamics + base wrench (compiled, all cores):"]
     for n, v in r["inverse_dynamics_samples_per_s_by_n"].items():
         lines.append(f"  {int(n):>9,d} samples: {v:12,.0f} samples/s")
-    lines.append(f"  per-sample path: {r['per_sample_samples_per_s']:,.0f} samples/s "
-                 f"-> vectorised/per-sample = {r['vs_reference_ratio']:.0f}x (goal: >= 1e6 samples/s)")
+    lines.append(f"  goal >= 1,000,000 samples/s: {'met' if r['inverse_dynamics_samples_per_s'] >= 1e6 else 'MISSED'}")
+    lines.append(f"  numpy vectorised path: {r['numpy_vectorised_samples_per_s']:,.0f} samples/s "
+                 f"-> {r['vs_numpy_vectorised_ratio']:.1f}x")
+    lines.append(f"  per-sample reference (numpy path, one sample per call): {r['per_sample_samples_per_s']:,.0f} "
+                 f"samples/s -> {r['vs_reference_ratio']:,.0f}x")
     if r.get("vs_mujoco_ratio"):
-        lines.append(f"  MuJoCo mj_inverse per sample: {r['mujoco_inverse_samples_per_s']:,.0f} samples/s "
-                     f"-> ratio {r['vs_mujoco_ratio']:.1f}x (goal: >= 20x)")
-    lines.append(f"plan Table 4, 10 s at 20 kHz, to a written drive: {r['plan_table4_10s_20khz_s']:.1f} s (goal: < 1 s)")
+        lines.append(f"  MuJoCo mj_inverse, one call per sample: {r['mujoco_inverse_samples_per_s']:,.0f} samples/s "
+                     f"-> {r['vs_mujoco_ratio']:.1f}x (goal >= 20x: "
+                     f"{'met' if r['vs_mujoco_ratio'] >= 20 else 'MISSED'})")
+    t_csv, t_npy = r["plan_table4_10s_20khz_s"], r["plan_table4_10s_20khz_npy_s"]
+    lines.append(f"plan Table 4, 10 s at 20 kHz, target to written drive: CSV {t_csv:.2f} s, .npy {t_npy:.2f} s "
+                 f"(goal < 1 s: CSV {'met' if t_csv < 1 else 'MISSED'}, .npy {'met' if t_npy < 1 else 'MISSED'})")
     if r.get("verify_realtime_factor"):
-        lines.append(f"engine verification real-time factor: {r['verify_realtime_factor']:.2f} (goal: >= 1)")
+        rtf = r["verify_realtime_factor"]
+        lines.append(f"engine verification real-time factor: {rtf:.2f} (goal >= 1: {'met' if rtf >= 1 else 'MISSED'})")
     for run in r["long_runs"]:
-        lines.append(f"wheel run-up {run['minutes']:g} min at 10 kHz: {run['wall_s']:.1f} s, "
-                     f"{run['s_per_simulated_s']:.3f} s per simulated s, peak RSS {run['peak_rss_mib']:.0f} MiB")
+        lines.append(f"wheel run-up {run['minutes']:g} min at 10 kHz to {run['format']}: {run['wall_s']:.1f} s, "
+                     f"{run['s_per_simulated_s']:.4f} s per simulated s, peak RSS {run['peak_rss_mib']:.0f} MiB")
+    rss = r["long_run_peak_rss_mib"]
+    lines.append(f"  goal < 1024 MiB: {'met' if rss < 1024 else 'MISSED'}")
     return "\n".join(lines)

@@ -376,8 +376,9 @@ def reproduce(out: Path = typer.Option(Path("microvib-out"), "--out", file_okay=
 
 @app.command()
 def bench(as_json: bool = typer.Option(False, "--json", help="Print a JSON object instead of text."),
-          long_minutes: list[float] = typer.Option([0.25, 1.0], "--long-minutes",
-                                                   help="Wheel run-up lengths to plan [min].")):
+          long_minutes: list[float] = typer.Option([1.0, 10.0], "--long-minutes",
+                                                   help="Wheel run-up lengths to plan [min]; repeat the option "
+                                                        "for several.")):
     """Measure speed: inverse dynamics, planning, engine verification, long runs (a few minutes)."""
     from .bench import format_benchmarks, run_benchmarks
     result = run_benchmarks(progress=lambda msg: typer.echo(msg, err=True), long_minutes=tuple(long_minutes))

@@ -17,6 +17,7 @@ Kernels
 * :func:`twist_rate_for_wrench`: ``dnu/dt`` so that the base wrench at
   ``(q, nu)`` equals a given wrench, then the leg forces and the wrench.
 * :func:`twist_rate_for_forces`: forward dynamics, ``dnu/dt`` from leg forces.
+* :func:`leg_motion`: leg stroke and length rate (eqs. 1, 5, 6).
 
 The first call compiles (a few seconds, cached on disk afterwards).
 """
@@ -302,7 +303,7 @@ def _state_derivative(geo, par, y, forces, out):
 
 # --- parallel drivers -----------------------------------------------------------
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _id_wrench_loop(geo, par, pose, twist, twist_rate, forces, wrench):
     n = pose.shape[0]
     nblocks = (n + BLOCK - 1) // BLOCK
@@ -312,7 +313,7 @@ def _id_wrench_loop(geo, par, pose, twist, twist_rate, forces, wrench):
             _newton_euler(geo, par, pose[s], twist[s], twist_rate[s], R, I_B, J, rhs, axes, forces[s], wrench[s])
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _twist_from_momentum_loop(geo, par, pose, momentum, twist, pose_rate):
     n = pose.shape[0]
     nblocks = (n + BLOCK - 1) // BLOCK
@@ -326,7 +327,7 @@ def _twist_from_momentum_loop(geo, par, pose, momentum, twist, pose_rate):
             _pose_rate(pose[s], twist[s], pose_rate[s])
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _twist_rate_for_wrench_loop(geo, par, pose, twist, wrench_wanted, twist_rate, forces, wrench):
     n = pose.shape[0]
     nblocks = (n + BLOCK - 1) // BLOCK
@@ -343,7 +344,7 @@ def _twist_rate_for_wrench_loop(geo, par, pose, twist, wrench_wanted, twist_rate
             _newton_euler(geo, par, pose[s], twist[s], twist_rate[s], R, I_B, J, rhs, axes, forces[s], wrench[s])
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _twist_rate_for_forces_loop(geo, par, pose, twist, forces_given, twist_rate):
     n = pose.shape[0]
     nblocks = (n + BLOCK - 1) // BLOCK
@@ -353,6 +354,45 @@ def _twist_rate_for_forces_loop(geo, par, pose, twist, forces_given, twist_rate)
             y[:6], y[6:] = pose[s], twist[s]
             _state_derivative(geo, par, y, forces_given[s], dy)
             twist_rate[s] = dy[6:]
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def _leg_motion_loop(geo, par, pose, twist, stroke, rate):
+    n = pose.shape[0]
+    nblocks = (n + BLOCK - 1) // BLOCK
+    for blk in prange(nblocks):
+        R = np.empty((3, 3))
+        for s in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+            q, nu = pose[s], twist[s]
+            _rotation(R, (q[3], q[4], q[5]))
+            origin = _add(_row(geo, 18), (q[0], q[1], q[2]))
+            v, w = (nu[0], nu[1], nu[2]), (nu[3], nu[4], nu[5])
+            for i in range(6):
+                r = _matvec(R, _row(geo, 6 + i))
+                leg = _sub(_add(origin, r), _row(geo, i))                 # eq. (1)
+                length = np.sqrt(_dot(leg, leg))                          # eq. (5)
+                stroke[s, i] = length - par[8 + i]
+                rate[s, i] = _dot(leg, _add(v, _cross(w, r))) / length    # eq. (6)
+
+
+@njit(cache=True)
+def _cumulative_integral(rate, first, dt, start, weights, out):
+    """``out[0] = start``, ``out[j+1] = out[j] + int`` of ``rate`` over interval ``first + j`` (six-point rule).
+
+    ``weights[p]`` integrates interval ``[k, k+1]`` from the six samples
+    starting at ``k - p`` (p = 2 inside, shifted at the ends of ``rate``).
+    """
+    m, c = rate.shape
+    for j in range(c):
+        out[0, j] = start[j]
+    for k in range(first, m - 1):
+        s0 = min(max(k - 2, 0), m - 6)
+        p = k - s0
+        for j in range(c):
+            acc = 0.0
+            for i in range(6):
+                acc += weights[p, i] * rate[s0 + i, j]
+            out[k - first + 1, j] = out[k - first, j] + dt * acc
 
 
 # --- public wrappers ------------------------------------------------------------
@@ -412,4 +452,25 @@ def state_derivative(model_packed, y, forces) -> np.ndarray:
     """``d/dt [q, nu]`` (12,) at state ``y`` (12,) under leg forces (6,); ``model_packed`` from :func:`model_arrays`."""
     out = np.empty(12)
     _state_derivative(model_packed[0], model_packed[1], y, forces, out)
+    return out
+
+
+def leg_motion(model: Simulator, pose, twist):
+    """Leg stroke (length change from nominal) [m] and length rate [m/s], each (n, 6)."""
+    pose, twist = _samples(pose, twist)
+    stroke, rate = np.empty_like(pose), np.empty_like(pose)
+    _leg_motion_loop(*model_arrays(model), pose, twist, stroke, rate)
+    return stroke, rate
+
+
+def cumulative_integral(rate, first: int, dt: float, start, weights) -> np.ndarray:
+    """Running integral of uniformly sampled ``rate`` (m, c) from sample ``first``, shape (m - first, c).
+
+    ``weights`` (6, 6): row ``p`` holds the six-point weights for an interval
+    whose left sample is the ``p``-th of the six (``planning._interval_weights``).
+    """
+    rate = np.ascontiguousarray(rate, dtype=float)
+    out = np.empty((rate.shape[0] - first, rate.shape[1]))
+    _cumulative_integral(rate, int(first), float(dt), np.ascontiguousarray(start, dtype=float),
+                         np.ascontiguousarray(weights, dtype=float), out)
     return out

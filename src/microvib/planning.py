@@ -37,18 +37,19 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
+from threadpoolctl import threadpool_limits
 
 from . import compiled
 from .dynamics import damping_matrix, inverse_dynamics_and_wrench, mass_matrix, momentum_matrix, \
     stiffness_matrix, wrench_matrix
 from .errors import LimitError, MicrovibError
-from .kinematics import cross, leg_jacobian, platform_kinematics
+from .kinematics import leg_jacobian
 from .model import Simulator
 from .simulation import Trajectory
 from .targets import ToneTable
 
 #: Samples evaluated together; bounds memory for long plans.
-CHUNK = 20_000
+CHUNK = 50_000
 
 # Three-point Gauss-Legendre rule on [0, 1]: exact for polynomials of degree 5.
 _GAUSS_NODES = np.array([0.5 - np.sqrt(15) / 10, 0.5, 0.5 + np.sqrt(15) / 10])
@@ -181,6 +182,35 @@ def _interval_increments(rate: np.ndarray, first: int, stop: int, dt: float) -> 
     return out * dt
 
 
+def _running_integral(rate: np.ndarray, first: int, start, dt: float) -> np.ndarray:
+    """``start + int`` of ``rate`` from sample ``first`` to each later sample, shape (m - first, c).
+
+    The six-point rule of :func:`_interval_increments`, compiled when there
+    are at least six samples.
+    """
+    if rate.shape[0] >= 6:
+        return compiled.cumulative_integral(rate, first, dt, start, _six_point_table())
+    steps = _interval_increments(rate, first, rate.shape[0] - 1, dt)
+    return start + np.concatenate([np.zeros((1, rate.shape[1])), np.cumsum(steps, axis=0)])
+
+
+def _blas_single_thread():
+    """BLAS on one thread: its idle threads would spin against the compiled kernels' threads.
+
+    The planner's matrix products are tiny (six columns); with two cores a
+    spinning BLAS pool halves the speed of the kernels that follow it.
+    """
+    return threadpool_limits(limits=1, user_api="blas")
+
+
+@lru_cache(maxsize=None)
+def _six_point_table() -> np.ndarray:
+    table = np.zeros((6, 6))
+    for p in range(5):
+        table[p] = _interval_weights(6, p)
+    return table
+
+
 @dataclass(frozen=True)
 class PlanChunk:
     """Consecutive samples of a streamed plan (see :class:`ExactPlanStream`).
@@ -254,6 +284,8 @@ class ExactPlanStream:
         self.progress = progress
         self._wrench = _ramped(target, self.duration, ramp)
         self._A0 = momentum_matrix(model, np.zeros(6))[0]
+        self._A0_inv = np.linalg.inv(self._A0)
+        self._contraction = None         # unknown until two iterations have been seen
         self.diagnostics: dict = {}
         self._cache = [] if self.n <= self.CACHE_SAMPLES else None
         self._search_correction(rest_tol)
@@ -273,10 +305,11 @@ class ExactPlanStream:
         """``b1, b2``, their integrals ``B1, B2`` from 0, and the integrals of those."""
         T = self.duration
         x = np.pi * t / T
-        s2, cx = np.sin(x) ** 2, np.cos(x)
-        B1 = t / 2 - T * np.sin(2 * x) / (4 * np.pi)
-        B2 = T / (3 * np.pi) * np.sin(x) ** 3
-        BB1 = t**2 / 4 - T**2 * (1 - np.cos(2 * x)) / (8 * np.pi**2)
+        sx, cx = np.sin(x), np.cos(x)
+        s2 = sx * sx
+        B1 = t / 2 - T * sx * cx / (2 * np.pi)                      # sin 2x = 2 sin x cos x
+        B2 = T / (3 * np.pi) * s2 * sx
+        BB1 = t**2 / 4 - T**2 * s2 / (4 * np.pi**2)                 # 1 - cos 2x = 2 sin^2 x
         BB2 = T**2 / (3 * np.pi**2) * (2 / 3 - cx + cx**3 / 3)
         return s2, s2 * cx, B1, B2, BB1, BB2
 
@@ -284,33 +317,31 @@ class ExactPlanStream:
         """``int_0^t w dt`` over a window from its value at ``t[0]`` (Gauss-Legendre per interval), (m, 6)."""
         nodes = (t[:-1, None] + _GAUSS_NODES[None, :] * self.dt).ravel()
         w = self._wrench(nodes).reshape(-1, 3, 6)
-        steps = np.einsum("g,kgc->kc", _GAUSS_WEIGHTS * self.dt, w)
+        steps = (_GAUSS_WEIGHTS[0] * w[:, 0] + _GAUSS_WEIGHTS[1] * w[:, 1] + _GAUSS_WEIGHTS[2] * w[:, 2]) * self.dt
         return impulse_start + np.concatenate([np.zeros((1, 6)), np.cumsum(steps, axis=0)])
 
     def _pose(self, t, momentum, pose_start, rate_tail, guess, tol):
         """Fixed point of the pose over a window: pose, twist, pose rate and the iterations taken.
 
-        The twist and rate returned are those of the last iterate but one,
-        within ``tol`` of the pose returned.
+        The iteration contracts by a factor ``q`` of the order of the motion
+        over the leg length (1e-4 to 1e-3 here); it stops when the error
+        left, ``change q / (1 - q)``, is below ``tol`` of the peak pose. A
+        single iteration suffices from a good guess once ``q`` is known from
+        earlier windows. The twist and rate returned are those of the last
+        iterate but one, within ``tol`` of the pose returned.
         """
         pose, last_change = guess, np.inf
         for it in range(1, self.max_iter + 1):
             twist, rate = compiled.twist_from_momentum(self.model, pose, momentum)
-            window = np.concatenate([rate_tail, rate])
-            steps = _interval_increments(window, rate_tail.shape[0], window.shape[0] - 1, self.dt)
-            new_pose = np.empty_like(pose)
-            new_pose[0] = pose_start
-            np.cumsum(steps, axis=0, out=new_pose[1:])
-            new_pose[1:] += pose_start
+            new_pose = _running_integral(np.concatenate([rate_tail, rate]), rate_tail.shape[0], pose_start, self.dt)
             change = np.max(np.abs(new_pose - pose))
             pose = new_pose
             self._scale = max(self._scale, float(np.max(np.abs(pose))))
-            # error left in a linearly converging iteration: change q / (1 - q), q the contraction
-            left = change
-            if it > 1:
-                q = min(change / last_change, 0.5)
-                left = change * q / (1 - q)
-            if left <= tol * self._scale:
+            # error left: change q / (1 - q) for contraction q, measured here or in earlier windows
+            q = min(change / last_change, 0.5) if it > 1 else self._contraction
+            if q is not None and change * q / (1 - q) <= tol * self._scale:
+                if it > 1:
+                    self._contraction = max(self._contraction or 0.0, q)
                 return pose, twist, rate, it
             last_change = change
         raise MicrovibError(f"exact planning did not converge in {self.max_iter} iterations at t = {t[0]:.6g} s "
@@ -331,13 +362,12 @@ class ExactPlanStream:
             impulse = self._impulse(t, impulse_start) if cached is None else cached[k][0]
             momentum = -(impulse + B1[:, None] * a + B2[:, None] * c)
             if cached is None or cached[k][1] is None:    # start from the small-motion pose, q' = A0^-1 h
-                rate = np.concatenate([rate_tail, np.linalg.solve(self._A0, momentum.T).T])
-                steps = _interval_increments(rate, rate_tail.shape[0], rate.shape[0] - 1, self.dt)
-                guess = pose_start + np.concatenate([np.zeros((1, 6)), np.cumsum(steps, axis=0)])
+                rate = np.concatenate([rate_tail, momentum @ self._A0_inv.T])
+                guess = _running_integral(rate, rate_tail.shape[0], pose_start, self.dt)
             else:
                 guess = cached[k][1]
                 da, dc = guess_shift
-                guess = guess - np.linalg.solve(self._A0, (BB1[:, None] * da + BB2[:, None] * dc).T).T
+                guess = guess - BB1[:, None] * (self._A0_inv @ da) - BB2[:, None] * (self._A0_inv @ dc)
             pose, twist, rate, iterations = self._pose(t, momentum, pose_start, rate_tail, guess, tol)
             core = e - s
             yield k, s, e, t, impulse, pose, twist[:core], b1, b2, iterations
@@ -363,6 +393,10 @@ class ExactPlanStream:
 
     def _search_correction(self, rest_tol, max_passes=6):
         """Passes over the whole plan that fix ``a`` and ``c`` (class docstring)."""
+        with _blas_single_thread():
+            self._search(rest_tol, max_passes)
+
+    def _search(self, rest_tol, max_passes):
         int_B2 = 4 * self.duration**2 / (9 * np.pi**2)
         a, c = self._first_order_correction()
         shift = None
@@ -384,6 +418,10 @@ class ExactPlanStream:
         self.a, self.c, self._shift = a, c, shift
 
     def __iter__(self):
+        with _blas_single_thread():
+            yield from self._final_pass()
+
+    def _final_pass(self):
         self._scale = 1e-300
         residual, correction_peak, target_peak, iterations = 0.0, np.zeros(6), np.zeros(6), []
         for _, s, e, t, _, pose, twist, b1, b2, it in self._walk(self.a, self.c, self.tol, self._shift):
@@ -536,10 +574,7 @@ class DriveMonitor:
         self.peak_force, self.peak_stroke, self.peak_velocity = np.zeros(6), np.zeros(6), np.zeros(6)
 
     def update(self, trajectory: Trajectory) -> None:
-        kin = platform_kinematics(self.model, trajectory.pose)
-        stroke = kin.leg_lengths - self.model.nominal_leg_lengths
-        velocity = np.einsum("nki,nki->nk", kin.leg_axes, trajectory.twist[:, None, :3]
-                             + cross(trajectory.twist[:, None, 3:], kin.joint_offsets))          # eq. (6)
+        stroke, velocity = compiled.leg_motion(self.model, trajectory.pose, trajectory.twist)
         self.peak_force = np.maximum(self.peak_force, np.max(np.abs(trajectory.leg_forces), axis=0))
         self.peak_stroke = np.maximum(self.peak_stroke, np.max(np.abs(stroke), axis=0))
         self.peak_velocity = np.maximum(self.peak_velocity, np.max(np.abs(velocity), axis=0))
