@@ -46,7 +46,7 @@ def inverse_dynamics_rate(model, n) -> float:
     """Samples per second of the exact inverse dynamics plus base wrench (compiled, all cores)."""
     _, q, tw, twr = _trajectory(n)
     inverse_dynamics_and_wrench(model, q[:10], tw[:10], twr[:10])       # compiled already: load it
-    return n / _timed(lambda: inverse_dynamics_and_wrench(model, q, tw, twr), repeat=3 if n <= 100_000 else 1)
+    return n / _timed(lambda: inverse_dynamics_and_wrench(model, q, tw, twr), repeat=3 if n <= 100_000 else 2)
 
 
 def numpy_rate(model, n=100_000) -> float:
@@ -88,7 +88,7 @@ def mujoco_inverse_rate(model, n=20_000) -> float:
             d.qvel[:] = qvel[k]
             d.qacc[:] = qacc[k]
             mujoco.mj_inverse(m, d)
-    return n / _timed(run, repeat=2)
+    return n / _timed(run, repeat=3)
 
 
 def plan_to_file(model, target, path, *, sample_rate, duration, ramp):
@@ -175,15 +175,20 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0)) -> dict:
     progress("planning Table 4, 10 s at 20 kHz, to CSV and to .npy ...")
     out["plan_table4_10s_20khz_s"] = plan_table4_seconds(model, ".csv")
     out["plan_table4_10s_20khz_npy_s"] = plan_table4_seconds(model, ".npy")
+    from .planning import plan_exact
     try:
         from .engine import run_drive
-        from .planning import plan_exact
         progress("engine verification (1 s of Table 4) ...")
         plan = plan_exact(model, default_target(), sample_rate=20_000.0, duration=1.0, ramp=0.1)
         run = run_drive(model, plan.time, plan.leg_forces, samples_per_step=2)
         out["verify_realtime_factor"] = run.realtime_factor
     except ImportError:
         out["verify_realtime_factor"] = None
+    progress("own simulation (0.2 s of Table 4) ...")
+    from .simulation import DriveSignal, simulate
+    short = plan_exact(model, default_target(), sample_rate=20_000.0, duration=0.2, ramp=0.05)
+    wall = _timed(lambda: simulate(model, DriveSignal(short.time, short.leg_forces), short.time))
+    out["simulate_s_per_simulated_s"] = wall / short.duration
     runs = []
     for minutes in long_minutes:
         progress(f"wheel run-up, {minutes:g} min at 10 kHz, planned and written in chunks ...")
@@ -214,6 +219,7 @@ def format_benchmarks(r: dict) -> str:
     if r.get("verify_realtime_factor"):
         rtf = r["verify_realtime_factor"]
         lines.append(f"engine verification real-time factor: {rtf:.2f} (goal >= 1: {'met' if rtf >= 1 else 'MISSED'})")
+    lines.append(f"own simulation (DOP853, rtol 1e-12): {r['simulate_s_per_simulated_s']:.1f} s per simulated s")
     for run in r["long_runs"]:
         lines.append(f"wheel run-up {run['minutes']:g} min at 10 kHz to {run['format']}: {run['wall_s']:.1f} s, "
                      f"{run['s_per_simulated_s']:.4f} s per simulated s, peak RSS {run['peak_rss_mib']:.0f} MiB")

@@ -32,6 +32,7 @@ drive between samples by the quintic spline of :mod:`microvib.simulation`.
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -194,6 +195,45 @@ def _running_integral(rate: np.ndarray, first: int, start, dt: float) -> np.ndar
     return start + np.concatenate([np.zeros((1, rate.shape[1])), np.cumsum(steps, axis=0)])
 
 
+class _PassStore:
+    """Momentum impulse and pose of every sample from the last pass, in memory or in a temporary file."""
+
+    WIDTH = 12
+
+    def __init__(self, n: int, in_memory: bool):
+        self.n = n
+        if in_memory:
+            self._rows, self._file = np.zeros((n, self.WIDTH)), None
+        else:
+            self._file = tempfile.TemporaryFile(prefix="microvib-plan-")
+            self._file.truncate(n * self.WIDTH * 8)
+
+    def _write(self, s, column, values):
+        if self._file is None:
+            self._rows[s:s + values.shape[0], column:column + 6] = values
+            return
+        rows = self.read_rows(s, s + values.shape[0])
+        rows[:, column:column + 6] = values
+        self._file.seek(s * self.WIDTH * 8)
+        self._file.write(rows.tobytes())
+
+    def read_rows(self, s, m):
+        if self._file is None:
+            return self._rows[s:m].copy()
+        self._file.seek(s * self.WIDTH * 8)
+        return np.frombuffer(self._file.read((m - s) * self.WIDTH * 8), dtype=float).reshape(m - s, self.WIDTH).copy()
+
+    def write_impulse(self, s, impulse):
+        self._write(s, 0, impulse)
+
+    def write_pose(self, s, pose):
+        self._write(s, 6, pose)
+
+    def read(self, s, m):
+        rows = self.read_rows(s, m)
+        return rows[:, :6], rows[:, 6:]
+
+
 def _blas_single_thread():
     """BLAS on one thread: its idle threads would spin against the compiled kernels' threads.
 
@@ -238,8 +278,8 @@ class ExactPlanStream:
     """The exact plan of :func:`plan_exact`, produced chunk by chunk in bounded memory.
 
     Iterating yields :class:`PlanChunk` objects in time order; memory does
-    not grow with the duration (up to ``cache_samples``, the first pass is
-    kept to speed up the second).
+    not grow with the duration (beyond :attr:`CACHE_SAMPLES` the passes
+    keep their results in a temporary file of 96 bytes a sample).
 
     How each chunk is planned: the momentum ``h = -int w`` is integrated
     across the chunk by three-point Gauss-Legendre (exact for degree 5 per
@@ -266,7 +306,8 @@ class ExactPlanStream:
     """
 
     LOOKAHEAD = 3
-    #: Earlier passes are kept for plans up to this many samples (96 bytes each), to start the next from them.
+    #: Each pass keeps its momentum and pose (96 bytes a sample) to start the next from them: in memory up
+    #: to this many samples, beyond it in a temporary file (read and written a window at a time).
     CACHE_SAMPLES = 2_000_000
     #: Looser pose tolerance for the passes that only find the correction.
     SEARCH_TOL = 1e-10
@@ -287,7 +328,8 @@ class ExactPlanStream:
         self._A0_inv = np.linalg.inv(self._A0)
         self._contraction = None         # unknown until two iterations have been seen
         self.diagnostics: dict = {}
-        self._cache = [] if self.n <= self.CACHE_SAMPLES else None
+        self._store = _PassStore(self.n, in_memory=self.n <= self.CACHE_SAMPLES)
+        self._pose_stored = False
         self._search_correction(rest_tol)
 
     # --- pieces shared by all passes
@@ -350,29 +392,28 @@ class ExactPlanStream:
     def _walk(self, a, c, tol, guess_shift=None):
         """Plan the target plus ``a b1 + c b2`` window by window; yields the state of each window.
 
-        With the cache filled by an earlier pass, its impulse is reused and
-        its pose, shifted by the linear response to the change of
-        correction ``guess_shift = (da, dc)``, starts the iteration.
+        The impulse comes from the store; the iteration starts from the last
+        pass's pose shifted by the linear response to the change of
+        correction ``guess_shift = (da, dc)``, or, in the first pass, from
+        the small-motion pose.
         """
-        impulse_start, pose_start, rate_tail = np.zeros(6), np.zeros(6), np.zeros((0, 6))
-        cached = self._cache
+        pose_start, rate_tail = np.zeros(6), np.zeros((0, 6))
         for k, (s, e, m) in enumerate(self._windows()):
             t = np.arange(s, m) * self.dt
             b1, b2, B1, B2, BB1, BB2 = self._basis(t)
-            impulse = self._impulse(t, impulse_start) if cached is None else cached[k][0]
+            impulse, guess = self._store.read(s, m)
             momentum = -(impulse + B1[:, None] * a + B2[:, None] * c)
-            if cached is None or cached[k][1] is None:    # start from the small-motion pose, q' = A0^-1 h
+            if not self._pose_stored:    # start from the small-motion pose, q' = A0^-1 h
                 rate = np.concatenate([rate_tail, momentum @ self._A0_inv.T])
                 guess = _running_integral(rate, rate_tail.shape[0], pose_start, self.dt)
             else:
-                guess = cached[k][1]
                 da, dc = guess_shift
                 guess = guess - BB1[:, None] * (self._A0_inv @ da) - BB2[:, None] * (self._A0_inv @ dc)
             pose, twist, rate, iterations = self._pose(t, momentum, pose_start, rate_tail, guess, tol)
             core = e - s
             yield k, s, e, t, impulse, pose, twist[:core], b1, b2, iterations
             if e < self.n:
-                impulse_start, pose_start, rate_tail = impulse[core], pose[core], rate[core - 2:core]
+                pose_start, rate_tail = pose[core], rate[core - 2:core]
 
     def _first_order_correction(self):
         """``a, c`` from the target alone: net impulse and ``int h dt = -int (T - t) w dt`` (first order)."""
@@ -380,8 +421,7 @@ class ExactPlanStream:
         for s, e, m in self._windows():
             t = np.arange(s, m) * self.dt
             h = self._impulse(t, impulse)
-            if self._cache is not None:
-                self._cache.append([h, None])
+            self._store.write_impulse(s, h)
             # int over the chunk of the impulse (six-point rule: exact to degree 5 like the Gauss rule)
             moment += np.sum(_interval_increments(h, 0, e - s if e < self.n else e - s - 1, self.dt), axis=0)
             impulse = h[e - s] if e < self.n else h[-1]
@@ -404,10 +444,10 @@ class ExactPlanStream:
         for p in range(max_passes):
             self._scale = 1e-300
             for k, s, e, t, impulse, pose, *_ in self._walk(a, c, self.SEARCH_TOL, shift):
-                if self._cache is not None:
-                    self._cache[k][1] = pose
+                self._store.write_pose(s, pose)
                 if self.progress is not None:
                     self.progress(f"correction pass {p + 1}", e, self.n)
+            self._pose_stored = True
             end = pose[-1]
             self.search.append(float(np.max(np.abs(end)) / self._scale))
             new_c = c + self._A0 @ end / int_B2
