@@ -128,9 +128,11 @@ class _stage_bar:
 
 
 def _progress_bar(total, desc, unit="s"):
+    """A tqdm bar on stderr, shown only on a terminal: simulated seconds, or samples (counted as 1.2M)."""
     from tqdm import tqdm
-    return tqdm(total=total, desc=desc, unit=unit, leave=False, disable=None,
-                bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} {unit} [{elapsed}<{remaining}]")
+    counts = "{n_fmt}/{total_fmt}" if unit == "samples" else "{n:.3g}/{total:.3g}"
+    return tqdm(total=total, desc=desc, unit=unit, unit_scale=unit == "samples", leave=False, disable=None,
+                bar_format="{l_bar}{bar}| " + counts + " {unit} [{elapsed}<{remaining}]")
 
 
 @app.command()

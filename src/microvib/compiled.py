@@ -130,6 +130,18 @@ def _solve6(A, x):
 
 # --- one sample -----------------------------------------------------------------
 
+@njit(inline="always")
+def _newton_euler_scratch():
+    """Work arrays of :func:`_newton_euler`: R, R I R^T, J^T, right-hand side, leg axes."""
+    return np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 6)), np.empty(6), np.empty((6, 3))
+
+
+@njit(inline="always")
+def _momentum_scratch():
+    """Work arrays of :func:`_momentum_matrix`: R, R I R^T, one leg's momentum map, A."""
+    return np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 3)), np.empty((6, 6))
+
+
 @njit
 def _newton_euler(geo, par, q, nu, dnu, R, I_B, J, rhs, axes, out_forces, out_wrench):
     """Leg forces and base wrench at one sample (dynamics.newton_euler + mount_wrench).
@@ -284,7 +296,7 @@ def _pose_rate(q, nu, out):
 @njit(cache=True)
 def _state_derivative(geo, par, y, forces, out):
     """``d/dt [q, nu]`` at one state under given leg forces (the ODE of :func:`microvib.simulation.simulate`)."""
-    R, I_B, J, rhs, axes = np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 6)), np.empty(6), np.empty((6, 3))
+    R, I_B, J, rhs, axes = _newton_euler_scratch()
     bias, col, wr, Phi, unit = np.empty(6), np.empty(6), np.empty(6), np.empty((6, 6)), np.zeros(6)
     q, nu = y[:6], y[6:]
     _newton_euler(geo, par, q, nu, unit, R, I_B, J, rhs, axes, bias, wr)
@@ -306,20 +318,18 @@ def _state_derivative(geo, par, y, forces, out):
 @njit(parallel=True, cache=True, fastmath=True)
 def _id_wrench_loop(geo, par, pose, twist, twist_rate, forces, wrench):
     n = pose.shape[0]
-    nblocks = (n + BLOCK - 1) // BLOCK
-    for blk in prange(nblocks):
-        R, I_B, J, rhs, axes = np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 6)), np.empty(6), np.empty((6, 3))
-        for s in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        R, I_B, J, rhs, axes = _newton_euler_scratch()
+        for s in range(blk * BLOCK, min(n, blk * BLOCK + BLOCK)):
             _newton_euler(geo, par, pose[s], twist[s], twist_rate[s], R, I_B, J, rhs, axes, forces[s], wrench[s])
 
 
 @njit(parallel=True, cache=True, fastmath=True)
 def _twist_from_momentum_loop(geo, par, pose, momentum, twist, pose_rate):
     n = pose.shape[0]
-    nblocks = (n + BLOCK - 1) // BLOCK
-    for blk in prange(nblocks):
-        R, I_B, G, A = np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 3)), np.empty((6, 6))
-        for s in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        R, I_B, G, A = _momentum_scratch()
+        for s in range(blk * BLOCK, min(n, blk * BLOCK + BLOCK)):
             _momentum_matrix(geo, par, pose[s], R, I_B, G, A)
             for j in range(6):
                 twist[s, j] = momentum[s, j]
@@ -330,11 +340,11 @@ def _twist_from_momentum_loop(geo, par, pose, momentum, twist, pose_rate):
 @njit(parallel=True, cache=True, fastmath=True)
 def _twist_rate_for_wrench_loop(geo, par, pose, twist, wrench_wanted, twist_rate, forces, wrench):
     n = pose.shape[0]
-    nblocks = (n + BLOCK - 1) // BLOCK
-    for blk in prange(nblocks):
-        R, I_B, J, rhs, axes = np.empty((3, 3)), np.empty((3, 3)), np.empty((6, 6)), np.empty(6), np.empty((6, 3))
-        A, G, zero = np.empty((6, 6)), np.empty((6, 3)), np.zeros(6)
-        for s in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        R, I_B, J, rhs, axes = _newton_euler_scratch()
+        _, _, G, A = _momentum_scratch()
+        zero = np.zeros(6)
+        for s in range(blk * BLOCK, min(n, blk * BLOCK + BLOCK)):
             # wrench = -A dnu/dt - (dA/dt) nu and the second term is the wrench at dnu/dt = 0
             _newton_euler(geo, par, pose[s], twist[s], zero, R, I_B, J, rhs, axes, forces[s], wrench[s])
             for j in range(6):
@@ -347,10 +357,9 @@ def _twist_rate_for_wrench_loop(geo, par, pose, twist, wrench_wanted, twist_rate
 @njit(parallel=True, cache=True, fastmath=True)
 def _twist_rate_for_forces_loop(geo, par, pose, twist, forces_given, twist_rate):
     n = pose.shape[0]
-    nblocks = (n + BLOCK - 1) // BLOCK
-    for blk in prange(nblocks):
+    for blk in prange((n + BLOCK - 1) // BLOCK):
         y, dy = np.empty(12), np.empty(12)
-        for s in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+        for s in range(blk * BLOCK, min(n, blk * BLOCK + BLOCK)):
             y[:6], y[6:] = pose[s], twist[s]
             _state_derivative(geo, par, y, forces_given[s], dy)
             twist_rate[s] = dy[6:]
@@ -359,10 +368,9 @@ def _twist_rate_for_forces_loop(geo, par, pose, twist, forces_given, twist_rate)
 @njit(parallel=True, cache=True, fastmath=True)
 def _leg_motion_loop(geo, par, pose, twist, stroke, rate):
     n = pose.shape[0]
-    nblocks = (n + BLOCK - 1) // BLOCK
-    for blk in prange(nblocks):
+    for blk in prange((n + BLOCK - 1) // BLOCK):
         R = np.empty((3, 3))
-        for s in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+        for s in range(blk * BLOCK, min(n, blk * BLOCK + BLOCK)):
             q, nu = pose[s], twist[s]
             _rotation(R, (q[3], q[4], q[5]))
             origin = _add(_row(geo, 18), (q[0], q[1], q[2]))
