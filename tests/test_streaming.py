@@ -157,3 +157,13 @@ def test_cli_streams_npy_drive_through_simulate_and_compare(tmp_path):
     assert r.exit_code == 0, r.output
     write_columns(tmp_path / "same.csv", LEG_COLUMNS, np.load(drive)[:, 0], np.load(drive)[:, 1:])
     np.testing.assert_array_equal(read_drive(tmp_path / "same.csv")[1], np.load(drive)[:, 1:])
+
+
+def test_outputs_get_the_usual_file_mode(tmp_path):
+    import os
+    import stat
+    path = tmp_path / "drive.npy"
+    write_columns(path, LEG_COLUMNS, np.arange(3.0), np.zeros((3, 6)))
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask

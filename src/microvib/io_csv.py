@@ -174,12 +174,19 @@ def read_wrench(path):
     return _read_time_series(path, CHANNELS)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_output(path, mode="w"):
     """Open a temporary file beside ``path``; rename it into place only on success."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    os.chmod(tmp, 0o666 & ~_umask())        # mkstemp makes it private; outputs get the usual mode
     try:
         with os.fdopen(fd, mode) as fh:
             yield fh
