@@ -106,7 +106,8 @@ def plan_table4_seconds(model, suffix, duration=10.0, sample_rate=20_000.0, repe
     """Wall seconds from the Table 4 target to a written drive file (best of ``repeat``)."""
     with tempfile.TemporaryDirectory() as tmp:
         return _timed(lambda: plan_to_file(model, default_target(), Path(tmp) / f"drive{suffix}",
-                                           sample_rate=sample_rate, duration=duration, ramp=0.1), repeat=repeat)
+                                           sample_rate=sample_rate, duration=duration, ramp=min(0.1, duration / 4)),
+                      repeat=repeat)
 
 
 def peak_rss_mib() -> float:
@@ -133,7 +134,7 @@ def _long_run_worker(minutes, suffix, queue):
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         stream = plan_to_file(model, wheel, Path(tmp) / f"drive{suffix}", sample_rate=10_000.0,
-                              duration=duration, ramp=1.0)
+                              duration=duration, ramp=min(1.0, duration / 4))
     wall = time.perf_counter() - start
     queue.put({"minutes": minutes, "format": suffix, "samples": stream.n, "wall_s": wall,
                "s_per_simulated_s": wall / duration,
@@ -153,44 +154,51 @@ def long_run(minutes, suffix=".npy") -> dict:
     return result
 
 
-def run_benchmarks(progress=print, long_minutes=(1.0, 10.0)) -> dict:
-    """All benchmark figures of ``microvib bench``."""
+def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0) -> dict:
+    """All benchmark figures of ``microvib bench``.
+
+    ``scale`` multiplies every size and duration (``--quick`` uses 0.01, a
+    smoke test of the benchmark itself whose figures mean little).
+    """
     model = load_model().simulator
-    out = {"chunk_samples": CHUNK}
+    sized = lambda n: max(100, int(n * scale))   # noqa: E731
+    out = {"scale": scale, "chunk_samples": CHUNK}
     progress("inverse dynamics + base wrench ...")
-    rates = {n: inverse_dynamics_rate(model, n) for n in (10_000, 100_000, 1_000_000)}
+    sizes = [sized(n) for n in (10_000, 100_000, 1_000_000)]
+    rates = {n: inverse_dynamics_rate(model, n) for n in sizes}
     out["inverse_dynamics_samples_per_s_by_n"] = {str(k): v for k, v in rates.items()}
-    out["inverse_dynamics_samples_per_s"] = rates[1_000_000]
-    out["numpy_vectorised_samples_per_s"] = numpy_rate(model)
-    out["vs_numpy_vectorised_ratio"] = rates[1_000_000] / out["numpy_vectorised_samples_per_s"]
-    out["per_sample_samples_per_s"] = per_sample_rate(model)
-    out["vs_reference_ratio"] = rates[1_000_000] / out["per_sample_samples_per_s"]
+    out["inverse_dynamics_samples_per_s"] = top = rates[sizes[-1]]
+    out["numpy_vectorised_samples_per_s"] = numpy_rate(model, sized(100_000))
+    out["vs_numpy_vectorised_ratio"] = top / out["numpy_vectorised_samples_per_s"]
+    out["per_sample_samples_per_s"] = per_sample_rate(model, sized(2000))
+    out["vs_reference_ratio"] = top / out["per_sample_samples_per_s"]
     try:
         progress("MuJoCo mj_inverse ...")
-        mj = mujoco_inverse_rate(model)
+        mj = mujoco_inverse_rate(model, sized(20_000))
         out["mujoco_inverse_samples_per_s"] = mj
-        out["vs_mujoco_ratio"] = rates[1_000_000] / mj
+        out["vs_mujoco_ratio"] = top / mj
     except ImportError:
         out["mujoco_inverse_samples_per_s"] = out["vs_mujoco_ratio"] = None
     progress("planning Table 4, 10 s at 20 kHz, to CSV and to .npy ...")
-    out["plan_table4_10s_20khz_s"] = plan_table4_seconds(model, ".csv")
-    out["plan_table4_10s_20khz_npy_s"] = plan_table4_seconds(model, ".npy")
+    out["plan_table4_10s_20khz_s"] = plan_table4_seconds(model, ".csv", duration=10.0 * scale)
+    out["plan_table4_10s_20khz_npy_s"] = plan_table4_seconds(model, ".npy", duration=10.0 * scale)
     from .planning import plan_exact
     try:
         from .engine import run_drive
         progress("engine verification (1 s of Table 4) ...")
-        plan = plan_exact(model, default_target(), sample_rate=20_000.0, duration=1.0, ramp=0.1)
+        plan = plan_exact(model, default_target(), sample_rate=20_000.0, duration=max(1.0 * scale, 0.05), ramp=0.01)
         run = run_drive(model, plan.time, plan.leg_forces, samples_per_step=2)
         out["verify_realtime_factor"] = run.realtime_factor
     except ImportError:
         out["verify_realtime_factor"] = None
     progress("own simulation (0.2 s of Table 4) ...")
     from .simulation import DriveSignal, simulate
-    short = plan_exact(model, default_target(), sample_rate=20_000.0, duration=0.2, ramp=0.05)
+    short = plan_exact(model, default_target(), sample_rate=20_000.0, duration=max(0.2 * scale, 0.02), ramp=0.005)
     wall = _timed(lambda: simulate(model, DriveSignal(short.time, short.leg_forces), short.time))
     out["simulate_s_per_simulated_s"] = wall / short.duration
     runs = []
     for minutes in long_minutes:
+        minutes = minutes * scale
         progress(f"wheel run-up, {minutes:g} min at 10 kHz, planned and written in chunks ...")
         runs.append(long_run(minutes))
     out["long_runs"] = runs
@@ -201,10 +209,16 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0)) -> dict:
 
 
 def format_benchmarks(r: dict) -> str:
-    lines = ["exact inverse dynamics + base wrench (compiled, all cores):"]
+    lines = [] if r.get("scale", 1.0) == 1.0 else [
+        f"QUICK RUN: every size and duration x {r['scale']:g}; these figures are not the benchmark"]
+    lines.append("exact inverse dynamics + base wrench (compiled, all cores):")
+    quick = r.get("scale", 1.0) != 1.0
+
+    def verdict(ok):
+        return "not judged in a quick run" if quick else ("met" if ok else "MISSED")
     for n, v in r["inverse_dynamics_samples_per_s_by_n"].items():
         lines.append(f"  {int(n):>9,d} samples: {v:12,.0f} samples/s")
-    lines.append(f"  goal >= 1,000,000 samples/s: {'met' if r['inverse_dynamics_samples_per_s'] >= 1e6 else 'MISSED'}")
+    lines.append(f"  goal >= 1,000,000 samples/s: {verdict(r['inverse_dynamics_samples_per_s'] >= 1e6)}")
     lines.append(f"  numpy vectorised path: {r['numpy_vectorised_samples_per_s']:,.0f} samples/s "
                  f"-> {r['vs_numpy_vectorised_ratio']:.1f}x")
     lines.append(f"  per-sample reference (numpy path, one sample per call): {r['per_sample_samples_per_s']:,.0f} "
@@ -212,17 +226,17 @@ def format_benchmarks(r: dict) -> str:
     if r.get("vs_mujoco_ratio"):
         lines.append(f"  MuJoCo mj_inverse, one call per sample: {r['mujoco_inverse_samples_per_s']:,.0f} samples/s "
                      f"-> {r['vs_mujoco_ratio']:.1f}x (goal >= 20x: "
-                     f"{'met' if r['vs_mujoco_ratio'] >= 20 else 'MISSED'})")
+                     f"{verdict(r['vs_mujoco_ratio'] >= 20)})")
     t_csv, t_npy = r["plan_table4_10s_20khz_s"], r["plan_table4_10s_20khz_npy_s"]
     lines.append(f"plan Table 4, 10 s at 20 kHz, target to written drive: CSV {t_csv:.2f} s, .npy {t_npy:.2f} s "
-                 f"(goal < 1 s: CSV {'met' if t_csv < 1 else 'MISSED'}, .npy {'met' if t_npy < 1 else 'MISSED'})")
+                 f"(goal < 1 s: CSV {verdict(t_csv < 1)}, .npy {verdict(t_npy < 1)})")
     if r.get("verify_realtime_factor"):
         rtf = r["verify_realtime_factor"]
-        lines.append(f"engine verification real-time factor: {rtf:.2f} (goal >= 1: {'met' if rtf >= 1 else 'MISSED'})")
+        lines.append(f"engine verification real-time factor: {rtf:.2f} (goal >= 1: {verdict(rtf >= 1)})")
     lines.append(f"own simulation (DOP853, rtol 1e-12): {r['simulate_s_per_simulated_s']:.1f} s per simulated s")
     for run in r["long_runs"]:
         lines.append(f"wheel run-up {run['minutes']:g} min at 10 kHz to {run['format']}: {run['wall_s']:.1f} s, "
                      f"{run['s_per_simulated_s']:.4f} s per simulated s, peak RSS {run['peak_rss_mib']:.0f} MiB")
     rss = r["long_run_peak_rss_mib"]
-    lines.append(f"  goal < 1024 MiB: {'met' if rss < 1024 else 'MISSED'}")
+    lines.append(f"  goal < 1024 MiB: {verdict(rss < 1024)}")
     return "\n".join(lines)

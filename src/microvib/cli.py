@@ -380,10 +380,13 @@ def reproduce(out: Path = typer.Option(Path("microvib-out"), "--out", file_okay=
 def bench(as_json: bool = typer.Option(False, "--json", help="Print a JSON object instead of text."),
           long_minutes: list[float] = typer.Option([1.0, 10.0], "--long-minutes",
                                                    help="Wheel run-up lengths to plan [min]; repeat the option "
-                                                        "for several.")):
-    """Measure speed: inverse dynamics, planning, engine verification, long runs (a few minutes)."""
+                                                        "for several."),
+          quick: bool = typer.Option(False, "--quick", help="Every size and duration x 0.01: checks that the "
+                                                            "benchmark runs (seconds); the figures mean little.")):
+    """Measure speed: inverse dynamics, planning, engine verification, long runs (about a minute)."""
     from .bench import format_benchmarks, run_benchmarks
-    result = run_benchmarks(progress=lambda msg: typer.echo(msg, err=True), long_minutes=tuple(long_minutes))
+    result = run_benchmarks(progress=lambda msg: typer.echo(msg, err=True), long_minutes=tuple(long_minutes),
+                            scale=0.01 if quick else 1.0)
     typer.echo(json.dumps(result, indent=2) if as_json else format_benchmarks(result))
 
 
