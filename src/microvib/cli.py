@@ -147,7 +147,11 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
          method: str = typer.Option("exact", "--method",
                                     help="exact (full nonlinear, default), paper (eqs. 61-72) or frf (linear)."),
          zoh: bool = typer.Option(False, "--zoh", help="Pre-compensate a zero-order-hold DAC (for hardware; "
-                                                       "holds the whole drive in memory).")):
+                                                       "holds the whole drive in memory)."),
+         washout: Optional[float] = typer.Option(None, "--washout", help="Time scale of the rest-to-rest "
+                                                 "correction [s] (exact method): keeps long runs from drifting; "
+                                                 "changes the wrench below about 1/washout Hz. Default: the whole "
+                                                 "run.")):
     """Plan six leg-force signals whose base wrench is the target.
 
     Writes DRIVE.csv (or DRIVE.npy) and, beside it, DRIVE.json with the
@@ -175,15 +179,18 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     with _stage_bar() as progress:
         if method == "exact" and not zoh:
             stream = ExactPlanStream(model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp,
-                                     progress=progress)
+                                     washout=washout, progress=progress)
             with SeriesWriter(out, LEG_COLUMNS, rows=stream.n) as writer:
                 for chunk in stream:
                     monitor.update(chunk.trajectory)
                     writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces)
             n, diagnostics, planned_duration = stream.n, stream.diagnostics, stream.duration
         else:
+            extra = {"washout": washout} if method == "exact" else {}
+            if washout is not None and method != "exact":
+                raise MicrovibError("--washout applies to the exact method only")
             result = planners[method](model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp,
-                                      progress=progress)
+                                      progress=progress, **extra)
             forces = compensate_zero_order_hold(result.leg_forces, sample_rate) if zoh else result.leg_forces
             if method == "frf":
                 monitor.check = False
@@ -195,7 +202,7 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     meta = {
         "kind": "microvib drive", "model": loaded.source, "model_sha256": loaded.sha256,
         "target": str(target) if target else "built-in paper Table 4", "method": method,
-        "sample_rate_hz": sample_rate, "duration_s": planned_duration, "ramp_s": ramp,
+        "sample_rate_hz": sample_rate, "duration_s": planned_duration, "ramp_s": ramp, "washout_s": washout,
         "columns": ["time"] + list(LEG_COLUMNS),
         "zero_order_hold_compensated": zoh,
         "reconstruction": "quintic interpolating spline between samples" if not zoh else "zero-order hold",

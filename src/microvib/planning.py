@@ -24,6 +24,14 @@ wrench ``a b1(t) + c b2(t)`` per channel, with ``b1 = sin^2(pi t/T)`` and
 ``b2 = sin^2(pi t/T) cos(pi t/T)``, whose content lies below ``2/T`` Hz, far
 below any tone of interest. Its peak is reported with the plan.
 
+Over a long run that whole-run correction lets the platform drift far
+(a net impulse of 1e-6 N m s turns it by milliradians over ten minutes).
+With ``washout=tau`` the correction is instead a cubic B-spline wrench with
+knots ``tau`` apart, vanishing with its slope at both ends, fitted by least
+squares to the slow part of the planned motion under the two end
+conditions: the drift stays bounded by what builds up in about ``tau``, and
+the wrench changes only below about ``1/tau`` Hz.
+
 Reading between samples
 -----------------------
 The plan is exact at the sample times; a simulation or the engine reads the
@@ -38,6 +46,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
+from scipy.interpolate import BSpline
 from threadpoolctl import threadpool_limits
 
 from . import compiled
@@ -251,6 +260,124 @@ def _six_point_table() -> np.ndarray:
     return table
 
 
+class SineCorrection:
+    """The whole-run rest-to-rest correction ``a b1(t) + c b2(t)`` of the module docstring.
+
+    ``wrench(t)`` is the correction wrench (n, 6), ``momentum(t)`` its
+    integral from 0 and ``displacement(t)`` the integral of that, all in
+    closed form. Linear in ``(a, c)``: ``difference`` gives the correction
+    that turns ``other`` into this one.
+    """
+
+    def __init__(self, duration: float, a=None, c=None):
+        self.duration = duration
+        self.a = np.zeros(6) if a is None else np.asarray(a, dtype=float)
+        self.c = np.zeros(6) if c is None else np.asarray(c, dtype=float)
+
+    @property
+    def band_hz(self) -> float:
+        return 2.0 / self.duration
+
+    def _basis(self, t):
+        T = self.duration
+        x = np.pi * t / T
+        sx, cx = np.sin(x), np.cos(x)
+        s2 = sx * sx
+        B1 = t / 2 - T * sx * cx / (2 * np.pi)                      # sin 2x = 2 sin x cos x
+        B2 = T / (3 * np.pi) * s2 * sx
+        BB1 = t**2 / 4 - T**2 * s2 / (4 * np.pi**2)                 # 1 - cos 2x = 2 sin^2 x
+        BB2 = T**2 / (3 * np.pi**2) * (2 / 3 - cx + cx**3 / 3)
+        return (s2, s2 * cx), (B1, B2), (BB1, BB2)
+
+    def _combine(self, pair):
+        return pair[0][:, None] * self.a + pair[1][:, None] * self.c
+
+    def wrench(self, t):
+        return self._combine(self._basis(t)[0])
+
+    def momentum(self, t):
+        return self._combine(self._basis(t)[1])
+
+    def displacement(self, t):
+        return self._combine(self._basis(t)[2])
+
+    def difference(self, other: "SineCorrection") -> "SineCorrection":
+        return SineCorrection(self.duration, self.a - other.a, self.c - other.c)
+
+
+class SplineCorrection:
+    """A washout correction: a cubic B-spline wrench with knots every ``washout`` seconds.
+
+    It vanishes with its slope at both ends. Fitted to the slow part of the
+    motion (:meth:`fit`), it takes out the drift that a small net impulse
+    builds up over a long run, so the platform stays near its nominal pose
+    throughout, at the price of changing the wrench below about
+    ``1/washout`` Hz.
+    """
+
+    DEGREE = 3
+
+    def __init__(self, duration: float, washout: float, coefficients=None):
+        self.duration, self.washout = duration, washout
+        intervals = max(4, int(np.ceil(duration / washout)))
+        k = self.DEGREE
+        self.knots = np.concatenate([np.zeros(k), np.linspace(0.0, duration, intervals + 1), np.full(k, duration)])
+        size = self.knots.size - k - 1
+        self.free = np.arange(2, size - 2)                # the rest would be non-zero, or sloped, at an end
+        self.coefficients = np.zeros((size, 6)) if coefficients is None else np.asarray(coefficients, dtype=float)
+        self._splines = None
+
+    @property
+    def band_hz(self) -> float:
+        return 1.0 / (self.duration / (self.knots.size - 2 * self.DEGREE - 1))
+
+    def _spline(self, order):
+        if self._splines is None:
+            w = BSpline(self.knots, self.coefficients, self.DEGREE, extrapolate=False)
+            self._splines = (w, w.antiderivative(1), w.antiderivative(2))
+        return self._splines[order]
+
+    def _at(self, order, t):
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.duration)
+        return self._spline(order)(t)
+
+    def wrench(self, t):
+        return self._at(0, t)
+
+    def momentum(self, t):
+        return self._at(1, t)
+
+    def displacement(self, t):
+        return self._at(2, t)
+
+    def difference(self, other: "SplineCorrection") -> "SplineCorrection":
+        return SplineCorrection(self.duration, self.washout, self.coefficients - other.coefficients)
+
+    def fit(self, times, displacement, end_displacement, end_momentum) -> "SplineCorrection":
+        """The correction whose ``displacement`` best matches the given slow motion, ends included.
+
+        Least squares on ``displacement`` (n, 6) at ``times``, subject to
+        matching ``end_displacement`` and ``end_momentum`` (6,) exactly at
+        the end of the run (the rest-to-rest conditions), all in momentum
+        units (``A0 q`` and ``A0 dq/dt``).
+        """
+        size = self.coefficients.shape[0]
+        basis = BSpline(self.knots, np.eye(size), self.DEGREE)
+        design = basis.antiderivative(2)(times)[:, self.free]
+        ends = np.stack([basis.antiderivative(2)(self.duration), basis.antiderivative(1)(self.duration)])[:, self.free]
+        # The end conditions exactly, then least squares in their null space (better conditioned than KKT).
+        required = np.stack([end_displacement, end_momentum])
+        particular = np.linalg.lstsq(ends, required, rcond=None)[0]
+        null = np.linalg.svd(ends)[2][2:].T
+        z = np.linalg.lstsq(design @ null, displacement - design @ particular, rcond=None)[0]
+        coefficients = np.zeros((size, 6))
+        coefficients[self.free] = particular + null @ z
+        return SplineCorrection(self.duration, self.washout, coefficients)
+
+    def __add__(self, other: "SplineCorrection") -> "SplineCorrection":
+        return SplineCorrection(self.duration, self.washout, self.coefficients + other.coefficients)
+
+
 @dataclass(frozen=True)
 class PlanChunk:
     """Consecutive samples of a streamed plan (see :class:`ExactPlanStream`).
@@ -314,8 +441,11 @@ class ExactPlanStream:
 
     def __init__(self, model: Simulator, target, *, sample_rate: float = 20_000.0, duration: float = 1.0,
                  ramp: float = 0.1, tol: float = 1e-12, rest_tol: float = 1e-9, max_iter: int = 30,
-                 chunk: int = CHUNK, progress=None):
+                 chunk: int = CHUNK, washout: float | None = None, progress=None):
         _check_request(target, sample_rate, duration, ramp)
+        if washout is not None and not (np.isfinite(washout) and washout > 0):
+            raise MicrovibError(f"--washout must be positive, got {washout!r}")
+        self.washout = washout
         self.model, self.sample_rate, self.tol, self.max_iter = model, float(sample_rate), tol, max_iter
         self.chunk = max(int(chunk), 2 * self.LOOKAHEAD)
         self.n = int(round(duration * sample_rate)) + 1
@@ -342,18 +472,6 @@ class ExactPlanStream:
                 e = n
             yield s, e, min(n, e + self.LOOKAHEAD)
             s = e
-
-    def _basis(self, t):
-        """``b1, b2``, their integrals ``B1, B2`` from 0, and the integrals of those."""
-        T = self.duration
-        x = np.pi * t / T
-        sx, cx = np.sin(x), np.cos(x)
-        s2 = sx * sx
-        B1 = t / 2 - T * sx * cx / (2 * np.pi)                      # sin 2x = 2 sin x cos x
-        B2 = T / (3 * np.pi) * s2 * sx
-        BB1 = t**2 / 4 - T**2 * s2 / (4 * np.pi**2)                 # 1 - cos 2x = 2 sin^2 x
-        BB2 = T**2 / (3 * np.pi**2) * (2 / 3 - cx + cx**3 / 3)
-        return s2, s2 * cx, B1, B2, BB1, BB2
 
     def _impulse(self, t, impulse_start):
         """``int_0^t w dt`` over a window from its value at ``t[0]`` (Gauss-Legendre per interval), (m, 6)."""
@@ -389,29 +507,27 @@ class ExactPlanStream:
         raise MicrovibError(f"exact planning did not converge in {self.max_iter} iterations at t = {t[0]:.6g} s "
                             f"(last pose change {change:.3g}); the motion is too large for the model")
 
-    def _walk(self, a, c, tol, guess_shift=None):
-        """Plan the target plus ``a b1 + c b2`` window by window; yields the state of each window.
+    def _walk(self, correction, tol, shift=None):
+        """Plan the target plus ``correction`` window by window; yields the state of each window.
 
         The impulse comes from the store; the iteration starts from the last
         pass's pose shifted by the linear response to the change of
-        correction ``guess_shift = (da, dc)``, or, in the first pass, from
-        the small-motion pose.
+        correction ``shift`` (``q -= A0^-1 shift.displacement``), or, in
+        the first pass, from the small-motion pose.
         """
         pose_start, rate_tail = np.zeros(6), np.zeros((0, 6))
         for k, (s, e, m) in enumerate(self._windows()):
             t = np.arange(s, m) * self.dt
-            b1, b2, B1, B2, BB1, BB2 = self._basis(t)
             impulse, guess = self._store.read(s, m)
-            momentum = -(impulse + B1[:, None] * a + B2[:, None] * c)
+            momentum = -(impulse + correction.momentum(t))
             if not self._pose_stored:    # start from the small-motion pose, q' = A0^-1 h
                 rate = np.concatenate([rate_tail, momentum @ self._A0_inv.T])
                 guess = _running_integral(rate, rate_tail.shape[0], pose_start, self.dt)
-            else:
-                da, dc = guess_shift
-                guess = guess - BB1[:, None] * (self._A0_inv @ da) - BB2[:, None] * (self._A0_inv @ dc)
+            elif shift is not None:
+                guess = guess - shift.displacement(t) @ self._A0_inv.T
             pose, twist, rate, iterations = self._pose(t, momentum, pose_start, rate_tail, guess, tol)
             core = e - s
-            yield k, s, e, t, impulse, pose, twist[:core], b1, b2, iterations
+            yield k, s, e, t, impulse, pose, twist[:core], momentum, iterations
             if e < self.n:
                 pose_start, rate_tail = pose[core], rate[core - 2:core]
 
@@ -439,23 +555,38 @@ class ExactPlanStream:
     def _search(self, rest_tol, max_passes):
         int_B2 = 4 * self.duration**2 / (9 * np.pi**2)
         a, c = self._first_order_correction()
+        if self.washout is None:
+            correction = SineCorrection(self.duration, a, c)
+        else:
+            correction = SplineCorrection(self.duration, self.washout)
         shift = None
         self.search = []
+        step = max(1, int(round((self.washout or self.duration) / 40 / self.dt)))
         for p in range(max_passes):
             self._scale = 1e-300
-            for k, s, e, t, impulse, pose, *_ in self._walk(a, c, self.SEARCH_TOL, shift):
+            slow_t, slow_y = [], []
+            for k, s, e, t, impulse, pose, twist, momentum, _ in self._walk(correction, self.SEARCH_TOL, shift):
                 self._store.write_pose(s, pose)
+                core = e - s
+                first = (-s) % step
+                slow_t.append(t[first:core:step])
+                slow_y.append(pose[first:core:step] @ self._A0.T)
                 if self.progress is not None:
                     self.progress(f"correction pass {p + 1}", e, self.n)
             self._pose_stored = True
-            end = pose[-1]
+            end, end_momentum = pose[-1], momentum[-1]
             self.search.append(float(np.max(np.abs(end)) / self._scale))
-            new_c = c + self._A0 @ end / int_B2
-            shift = (np.zeros(6), new_c - c)
-            c = new_c
-            if len(self.search) > 1 and self.search[-1] * self.search[-1] / self.search[-2] <= rest_tol:
+            if self.washout is None:
+                new = SineCorrection(self.duration, correction.a, correction.c + self._A0 @ end / int_B2)
+            else:           # take out the slow motion and meet both end conditions
+                new = correction + correction.fit(np.concatenate(slow_t), np.concatenate(slow_y),
+                                                  self._A0 @ end, end_momentum)
+            shift = new.difference(correction)
+            correction = new
+            converged = len(self.search) > 1 and self.search[-1] * self.search[-1] / self.search[-2] <= rest_tol
+            if converged and (self.washout is None or len(self.search) > 2):
                 break
-        self.a, self.c, self._shift = a, c, shift
+        self.correction, self._shift = correction, shift
 
     def __iter__(self):
         with _blas_single_thread():
@@ -464,9 +595,11 @@ class ExactPlanStream:
     def _final_pass(self):
         self._scale = 1e-300
         residual, correction_peak, target_peak, iterations = 0.0, np.zeros(6), np.zeros(6), []
-        for _, s, e, t, _, pose, twist, b1, b2, it in self._walk(self.a, self.c, self.tol, self._shift):
+        peak_pose = np.zeros(6)
+        for _, s, e, t, _, pose, twist, _, it in self._walk(self.correction, self.tol, self._shift):
             core = e - s
-            correction = b1[:core, None] * self.a + b2[:core, None] * self.c
+            correction = self.correction.wrench(t[:core])
+            peak_pose = np.maximum(peak_pose, np.max(np.abs(pose[:core]), axis=0))
             w_target = self._wrench(t[:core])
             w_total = w_target + correction
             twist_rate, forces, wrench = compiled.twist_rate_for_wrench(self.model, pose[:core], twist, w_total)
@@ -489,12 +622,15 @@ class ExactPlanStream:
             "model_wrench_residual": residual / max(float(np.max(target_peak + correction_peak)), 1e-300),
             "correction_peak": correction_peak.tolist(),
             "correction_peak_relative": (correction_peak / np.where(target_peak > 0, target_peak, np.inf)).tolist(),
-            "correction_band_hz": [0.0, 2.0 / self.duration],
+            "correction_band_hz": [0.0, self.correction.band_hz],
+            "washout_s": self.washout,
+            "peak_pose": peak_pose.tolist(),
         }
 
 
 def plan_exact(model: Simulator, target, *, sample_rate: float = 20_000.0, duration: float = 1.0,
-               ramp: float = 0.1, tol: float = 1e-12, max_iter: int = 30, progress=None) -> Plan:
+               ramp: float = 0.1, tol: float = 1e-12, max_iter: int = 30, washout: float | None = None,
+               progress=None) -> Plan:
     """The drive whose base wrench under the full nonlinear model equals the target.
 
     Parameters
@@ -509,6 +645,12 @@ def plan_exact(model: Simulator, target, *, sample_rate: float = 20_000.0, durat
         Length of the raised-cosine ramp in and out. [s]
     tol : float
         Relative convergence tolerance of the pose iteration.
+    washout : float, optional
+        Time scale of the rest-to-rest correction [s]: a cubic B-spline
+        wrench with knots this far apart (:class:`SplineCorrection`),
+        fitted to take out the platform's slow drift. Without it the
+        correction spans the whole run (:class:`SineCorrection`, content
+        below ``2/duration`` Hz), which lets a long run drift far.
     progress : callable, optional
         ``progress(stage: str, done: int, total: int)`` in samples after each chunk of each pass.
 
@@ -520,7 +662,7 @@ def plan_exact(model: Simulator, target, *, sample_rate: float = 20_000.0, durat
         For runs too long to hold in memory use :class:`ExactPlanStream`.
     """
     stream = ExactPlanStream(model, target, sample_rate=sample_rate, duration=duration, ramp=ramp, tol=tol,
-                             max_iter=max_iter, progress=progress)
+                             max_iter=max_iter, washout=washout, progress=progress)
     chunks = list(stream)
     cat = lambda get: np.concatenate([get(c) for c in chunks])   # noqa: E731
     tr = Trajectory(*(cat(lambda c, f=f: getattr(c.trajectory, f)) for f in
