@@ -91,9 +91,9 @@ def mujoco_inverse_rate(model, n=20_000) -> float:
     return n / _timed(run, repeat=3)
 
 
-def plan_to_file(model, target, path, *, sample_rate, duration, ramp):
+def plan_to_file(model, target, path, *, sample_rate, duration, ramp, washout=None):
     """Plan ``target`` chunk by chunk and write the drive to ``path`` (CSV or .npy), as ``microvib plan`` does."""
-    stream = ExactPlanStream(model, target, sample_rate=sample_rate, duration=duration, ramp=ramp)
+    stream = ExactPlanStream(model, target, sample_rate=sample_rate, duration=duration, ramp=ramp, washout=washout)
     monitor = DriveMonitor(model)
     with SeriesWriter(path, LEG_COLUMNS, rows=stream.n) as writer:
         for chunk in stream:
@@ -125,6 +125,10 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+#: The long runs are planned as a user should plan them: with a washout (README, "Long runs").
+LONG_RUN_WASHOUT = 5.0
+
+
 def _long_run_worker(minutes, suffix, queue):
     model = load_model().simulator
     wheel = load_wheel(default_wheel_path(), model.mount_point)
@@ -134,12 +138,14 @@ def _long_run_worker(minutes, suffix, queue):
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         stream = plan_to_file(model, wheel, Path(tmp) / f"drive{suffix}", sample_rate=10_000.0,
-                              duration=duration, ramp=min(1.0, duration / 4))
+                              duration=duration, ramp=min(1.0, duration / 4),
+                              washout=LONG_RUN_WASHOUT if duration > 4 * LONG_RUN_WASHOUT else None)
     wall = time.perf_counter() - start
     queue.put({"minutes": minutes, "format": suffix, "samples": stream.n, "wall_s": wall,
                "s_per_simulated_s": wall / duration,
                "peak_rss_mib": peak_rss_mib(),
                "final_pose_relative": stream.diagnostics["final_pose_relative"],
+               "washout_s": stream.washout, "peak_pose": stream.diagnostics["peak_pose"],
                "correction_passes": stream.diagnostics["correction_passes"]})
 
 
@@ -235,7 +241,8 @@ def format_benchmarks(r: dict) -> str:
         lines.append(f"engine verification real-time factor: {rtf:.2f} (goal >= 1: {verdict(rtf >= 1)})")
     lines.append(f"own simulation (DOP853, rtol 1e-12): {r['simulate_s_per_simulated_s']:.1f} s per simulated s")
     for run in r["long_runs"]:
-        lines.append(f"wheel run-up {run['minutes']:g} min at 10 kHz to {run['format']}: {run['wall_s']:.1f} s, "
+        lines.append(f"wheel run-up {run['minutes']:g} min at 10 kHz to {run['format']}, washout {run['washout_s']} s: "
+                     f"{run['wall_s']:.1f} s, "
                      f"{run['s_per_simulated_s']:.4f} s per simulated s, peak RSS {run['peak_rss_mib']:.0f} MiB")
     rss = r["long_run_peak_rss_mib"]
     lines.append(f"  goal < 1024 MiB: {verdict(rss < 1024)}")
