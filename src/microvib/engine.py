@@ -187,36 +187,38 @@ def run_drive(model: Simulator, time, forces, *, samples_per_step: int = 1, prog
     # RK4 evaluates the control at t, t + dt/2 and t + dt: tabulate the drive on that half-step grid.
     n_steps = (time.size - 1) // samples_per_step
     n_half = 2 * n_steps + 3
-    table = drive(time[0] + 0.5 * dt * np.arange(n_half))
+    table = drive(time[0] + 0.5 * dt * np.arange(n_half + 2))   # two spare rows: no bounds check per call
     t0 = time[0]
     inv_half = 2.0 / dt
 
-    def control(_m, _d):
-        k = int(round((_d.time - t0) * inv_half))
-        _d.ctrl[:] = table[min(max(k, 0), n_half - 1)]
+    def control(_m, _d):          # called at every RK4 stage: kept to one index and one copy
+        _d.ctrl[:] = table[int((_d.time - t0) * inv_half + 0.5)]
 
     n = n_steps + 1
     sensors = np.zeros((n, 6))
     qpos = np.zeros((n, m.nq))
-    gap = np.zeros(n)
+    n_eq = 3 * m.neq                # each connect equality is three scalar constraints
+    violation = np.zeros((n, n_eq))
     d.time = t0
     mujoco.set_mjcb_control(control)
     try:
         start = _time.perf_counter()
-        for k in range(n):
-            # mj_step evaluates the sensors at the state it starts from (time t_k); the last needs a forward.
-            qpos[k] = d.qpos
-            if k < n - 1:
-                mujoco.mj_step(m, d)
-            else:
-                mujoco.mj_forward(m, d)
-            sensors[k] = d.sensordata[:6]
-            gap[k] = np.max(np.abs(d.efc_pos[:d.ne])) if d.ne else 0.0
-            if progress is not None and k % 1000 == 0:
-                progress(k)
+        for first in range(0, n, 1000):
+            for k in range(first, min(n, first + 1000)):
+                # mj_step evaluates the sensors at the state it starts from (time t_k); the last needs a forward.
+                qpos[k] = d.qpos
+                if k < n - 1:
+                    mujoco.mj_step(m, d)
+                else:
+                    mujoco.mj_forward(m, d)
+                sensors[k] = d.sensordata[:6]
+                violation[k] = d.efc_pos[:n_eq]
+            if progress is not None:
+                progress(first)
         wall = _time.perf_counter() - start
     finally:
         mujoco.set_mjcb_control(None)
+    gap = np.abs(violation).max(axis=1) if n_eq else np.zeros(n)
     qadr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in ("px", "prot")]
     quat = qpos[:, qadr[1]:qadr[1] + 4]
     pose = np.concatenate([qpos[:, qadr[0]:qadr[0] + 3],
