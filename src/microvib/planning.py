@@ -278,28 +278,29 @@ class SineCorrection:
     def band_hz(self) -> float:
         return 2.0 / self.duration
 
-    def _basis(self, t):
+    def _combine(self, first, second):
+        return np.multiply.outer(first, self.a) + np.multiply.outer(second, self.c)
+
+    def wrench(self, t):
+        x = np.pi * np.asarray(t, dtype=float) / self.duration
+        s2 = np.sin(x) ** 2
+        return self._combine(s2, s2 * np.cos(x))                                    # b1, b2
+
+    def momentum(self, t):
+        t = np.asarray(t, dtype=float)
         T = self.duration
         x = np.pi * t / T
         sx, cx = np.sin(x), np.cos(x)
-        s2 = sx * sx
-        B1 = t / 2 - T * sx * cx / (2 * np.pi)                      # sin 2x = 2 sin x cos x
-        B2 = T / (3 * np.pi) * s2 * sx
-        BB1 = t**2 / 4 - T**2 * s2 / (4 * np.pi**2)                 # 1 - cos 2x = 2 sin^2 x
-        BB2 = T**2 / (3 * np.pi**2) * (2 / 3 - cx + cx**3 / 3)
-        return (s2, s2 * cx), (B1, B2), (BB1, BB2)
-
-    def _combine(self, pair):
-        return pair[0][:, None] * self.a + pair[1][:, None] * self.c
-
-    def wrench(self, t):
-        return self._combine(self._basis(t)[0])
-
-    def momentum(self, t):
-        return self._combine(self._basis(t)[1])
+        return self._combine(t / 2 - T * sx * cx / (2 * np.pi),                    # B1 (sin 2x = 2 sin x cos x)
+                             T / (3 * np.pi) * sx**3)                               # B2
 
     def displacement(self, t):
-        return self._combine(self._basis(t)[2])
+        t = np.asarray(t, dtype=float)
+        T = self.duration
+        x = np.pi * t / T
+        sx, cx = np.sin(x), np.cos(x)
+        return self._combine(t**2 / 4 - T**2 * sx**2 / (4 * np.pi**2),              # int B1 (1 - cos 2x = 2 sin^2 x)
+                             T**2 / (3 * np.pi**2) * (2 / 3 - cx + cx**3 / 3))      # int B2
 
     def difference(self, other: "SineCorrection") -> "SineCorrection":
         return SineCorrection(self.duration, self.a - other.a, self.c - other.c)
