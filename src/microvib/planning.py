@@ -533,7 +533,11 @@ class ExactPlanStream:
                 pose_start, rate_tail = pose[core], rate[core - 2:core]
 
     def _first_order_correction(self):
-        """``a, c`` from the target alone: net impulse and ``int h dt = -int (T - t) w dt`` (first order)."""
+        """Store the target's impulse for the passes; return ``a, c`` of the whole-run correction.
+
+        From the target alone: its net impulse and ``int h dt = -int (T - t) w dt``
+        (the first-order end displacement).
+        """
         T, impulse, moment = self.duration, np.zeros(6), np.zeros(6)
         for s, e, m in self._windows():
             t = np.arange(s, m) * self.dt
