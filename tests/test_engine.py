@@ -86,3 +86,26 @@ def test_engine_state_closes_the_loops(eccentric_model):
     d.qpos[:] = engine_state(eccentric_model, pose)[0]
     mujoco.mj_forward(m, d)
     assert np.abs(d.efc_pos[:d.ne]).max() < 1e-12
+
+
+@pytest.mark.parametrize("samples_per_step,block", [(1, 777), (2, 501)])
+def test_engine_in_blocks_equals_engine_whole(eccentric_runs, eccentric_model, samples_per_step, block):
+    """Streaming the drive through the engine in odd-sized blocks gives the whole-drive run."""
+    from microvib.engine import run_drive_blocks
+    _, plan, _, _ = eccentric_runs
+    whole = run_drive(eccentric_model, plan.time, plan.leg_forces, samples_per_step=samples_per_step)
+    blocks = [(plan.time[s:s + block], plan.leg_forces[s:s + block]) for s in range(0, plan.time.size, block)]
+    pieces = list(run_drive_blocks(eccentric_model, blocks, samples_per_step=samples_per_step))
+    np.testing.assert_array_equal(np.concatenate([p.time for p in pieces]), whole.time)
+    wrench = np.concatenate([p.wrench for p in pieces])
+    np.testing.assert_allclose(wrench, whole.wrench, rtol=0, atol=1e-12 * np.abs(whole.wrench).max())
+
+
+def test_verify_streams_npy(tmp_path):
+    runner = CliRunner()
+    drive, wrench = tmp_path / "drive.npy", tmp_path / "engine.npy"
+    assert runner.invoke(app, ["plan", "--duration", "0.1", "--ramp", "0.03", "--out", str(drive)]).exit_code == 0
+    r = runner.invoke(app, ["verify", "--drive", str(drive), "--out", str(wrench)])
+    assert r.exit_code == 0, r.output
+    assert np.load(wrench).shape == (1001, 7)           # every second drive sample at 2 samples per step
+    np.testing.assert_array_equal(np.load(wrench)[:, 0], np.load(drive)[::2, 0])

@@ -213,13 +213,6 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     typer.echo(f"wrote {out} and {sidecar(out)}: {n} samples, peak leg force {peak:.4g} N")
 
 
-def _write_wrench(out, time, wrench, meta):
-    from .io_csv import sidecar, write_columns, write_json
-    from .targets import CHANNELS
-    write_columns(out, CHANNELS, time, wrench)
-    write_json(sidecar(out), meta)
-
-
 def _drive_meta(drive):
     import json as _json
 
@@ -263,34 +256,43 @@ def simulate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Dr
 
 @app.command()
 @user_errors
-def verify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive CSV (time,f1..f6)."),
-           out: Path = typer.Option(..., "--out", dir_okay=False, help="Wrench CSV to write (time,Fx..Mz)."),
+def verify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive file: CSV (time,f1..f6) or .npy."),
+           out: Path = typer.Option(..., "--out", dir_okay=False,
+                                    help="Wrench file to write: CSV (time,Fx..Mz) or .npy."),
            config: Optional[Path] = ConfigOption,
-           samples_per_step: int = typer.Option(2, "--samples-per-step", min=1,
+           samples_per_step: int = typer.Option(2, "--samples-per-step", min=1, max=64,
                                                 help="Drive samples per engine step (RK4 stages on the samples).")):
     """Run the drive in the MuJoCo engine and write the wrench its own sensors measure on the mount.
 
-    Needs the optional extra: pip install 'microvib[verify]'.
+    Reads, runs and writes in blocks, so memory does not grow with the
+    drive's length. Needs the optional extra: pip install 'microvib[verify]'.
     """
     from .config import load_model
-    from .engine import run_drive
-    from .io_csv import read_drive
+    from .engine import run_drive_blocks
+    from .io_csv import LEG_COLUMNS, SeriesReader, SeriesWriter, sidecar, write_json
+    from .targets import CHANNELS
 
     loaded = load_model(config)
-    time, forces = read_drive(drive)
-    with _progress_bar(time.size, "engine", unit="samples") as bar:
-        def progress(k, _last=[0]):
-            bar.update(k - _last[0])
-            _last[0] = k
-        run = run_drive(loaded.simulator, time, forces, samples_per_step=samples_per_step, progress=progress)
+    reader = SeriesReader(drive, LEG_COLUMNS)
+    wall, gap, timestep, rows = 0.0, 0.0, None, (reader.rows - 1) // samples_per_step + 1
+    with _progress_bar(reader.rows, "engine", unit="samples") as bar, \
+            SeriesWriter(out, CHANNELS, rows=rows) as writer:
+        def progress(k):
+            bar.update(k - bar.n)
+        for piece in run_drive_blocks(loaded.simulator, reader.blocks(), samples_per_step=samples_per_step,
+                                      progress=progress):
+            writer.write(piece.time, piece.wrench)
+            wall, gap, timestep = wall + piece.wall_s, max(gap, piece.max_constraint_violation), piece.timestep
+            last_time = piece.time[-1]
+    simulated = last_time - reader.start_time
     meta = {"kind": "microvib wrench", "engine": "mujoco", "drive": str(drive), "model": loaded.source,
             "model_sha256": loaded.sha256, "ramp_s": _drive_meta(drive).get("ramp_s"),
-            "engine_timestep_s": run.timestep, "realtime_factor": run.realtime_factor,
-            "max_constraint_violation_m": run.max_constraint_violation}
-    _write_wrench(out, run.time, run.wrench, meta)
-    typer.echo(f"wrote {out}: {run.time.size} samples; engine step {run.timestep:g} s, real-time factor "
-               f"{run.realtime_factor:.3g} ({run.time[-1] - run.time[0]:.3g} s simulated in {run.wall_s:.3g} s), "
-               f"largest spherical-joint gap {run.max_constraint_violation:.2g} m")
+            "columns": ["time"] + list(CHANNELS), "engine_timestep_s": timestep,
+            "realtime_factor": simulated / wall, "max_constraint_violation_m": gap}
+    write_json(sidecar(out), meta)
+    typer.echo(f"wrote {out}: {rows} samples; engine step {timestep:g} s, real-time factor "
+               f"{simulated / wall:.3g} ({simulated:.3g} s simulated in {wall:.3g} s), "
+               f"largest spherical-joint gap {gap:.2g} m")
 
 
 @app.command()

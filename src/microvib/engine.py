@@ -167,65 +167,107 @@ def run_drive(model: Simulator, time, forces, *, samples_per_step: int = 1, prog
         Drive samples per engine step (1: step = sample period; 2: the RK4
         stages fall on the drive samples).
     progress : callable, optional
-        ``progress(n_done)`` every 1000 samples.
+        ``progress(n_done)`` in drive samples every 1000 engine steps.
 
     Returns
     -------
     EngineRun
         The wrench at the drive times (every ``samples_per_step``-th sample
-        when that is above 1).
+        when that is above 1). For drives too long for memory use
+        :func:`run_drive_blocks`.
+    """
+    pieces = list(run_drive_blocks(model, [(time, forces)], samples_per_step=samples_per_step, progress=progress))
+    return EngineRun(*(np.concatenate([getattr(p, name) for p in pieces]) for name in
+                       ("time", "wrench", "platform_pose")), sum(p.wall_s for p in pieces), pieces[0].timestep,
+                     max(p.max_constraint_violation for p in pieces))
+
+
+def run_drive_blocks(model: Simulator, blocks, *, samples_per_step: int = 1, progress=None):
+    """:func:`run_drive` on a drive that arrives in consecutive blocks; yields an :class:`EngineRun` per block.
+
+    Memory stays bounded by the block size. Each block reads the drive
+    through a quintic spline over the block and
+    :data:`microvib.simulation.SPLINE_HALO` samples either side (the same
+    rule as :func:`microvib.simulation.simulate_blocks`), so the result is
+    that of the whole drive to rounding.
+
+    Parameters
+    ----------
+    blocks : iterable of (time (m,), forces (m, 6))
+        E.g. :meth:`microvib.io_csv.SeriesReader.blocks`. [s], [N]
+    samples_per_step : int
+        As for :func:`run_drive`; at most ``SPLINE_HALO``.
     """
     from scipy.spatial.transform import Rotation
 
-    from .simulation import DriveSignal
+    from .simulation import SPLINE_HALO, DriveSignal
 
     mujoco = _mujoco()
-    time = np.asarray(time, dtype=float)
-    dt = float(time[1] - time[0]) * samples_per_step
-    m, d = build(model, dt)
-    drive = DriveSignal(time, forces)
-    # RK4 evaluates the control at t, t + dt/2 and t + dt: tabulate the drive on that half-step grid.
-    n_steps = (time.size - 1) // samples_per_step
-    n_half = 2 * n_steps + 3
-    table = drive(time[0] + 0.5 * dt * np.arange(n_half + 2))   # two spare rows: no bounds check per call
-    t0 = time[0]
-    inv_half = 2.0 / dt
+    sps = int(samples_per_step)
+    if not 1 <= sps <= SPLINE_HALO:
+        raise MicrovibError(f"--samples-per-step must lie in [1, {SPLINE_HALO}], got {samples_per_step!r}")
+    pieces = iter(blocks)
+    current = next(pieces, None)
+    before_t, before_f = np.zeros(0), np.zeros((0, 6))
+    offset = 0                         # index of the block's first sample in the whole drive
+    m = None
+    state = {}
 
     def control(_m, _d):          # called at every RK4 stage: kept to one index and one copy
-        _d.ctrl[:] = table[int((_d.time - t0) * inv_half + 0.5)]
+        _d.ctrl[:] = state["table"][int((_d.time - state["t0"]) * state["inv_half"] + 0.5) - state["first_half"]]
 
-    n = n_steps + 1
-    sensors = np.zeros((n, 6))
-    qpos = np.zeros((n, m.nq))
-    n_eq = 3 * m.neq                # each connect equality is three scalar constraints
-    violation = np.zeros((n, n_eq))
-    d.time = t0
-    mujoco.set_mjcb_control(control)
-    try:
-        start = _time.perf_counter()
-        for first in range(0, n, 1000):
-            for k in range(first, min(n, first + 1000)):
-                # mj_step evaluates the sensors at the state it starts from (time t_k); the last needs a forward.
+    while current is not None:
+        following = next(pieces, None)
+        t, f = np.asarray(current[0], dtype=float), np.asarray(current[1], dtype=float)
+        if m is None:
+            dt = float(t[1] - t[0]) * sps
+            m, d = build(model, dt)
+            d.time = t[0]
+            state.update(t0=t[0], inv_half=2.0 / dt)
+            n_eq = 3 * m.neq                # each connect equality is three scalar constraints
+            qadr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in ("px", "prot")]
+        after_t, after_f = (np.zeros(0), np.zeros((0, 6))) if following is None else (
+            np.asarray(following[0][:SPLINE_HALO], dtype=float), np.asarray(following[1][:SPLINE_HALO], dtype=float))
+        drive = DriveSignal(np.concatenate([before_t, t, after_t]), np.concatenate([before_f, f, after_f]))
+        # Engine steps that start on a sample of this block; RK4 reads the drive at t, t + dt/2, t + dt.
+        first_step = -(-offset // sps)
+        last_step = (offset + t.size - 1) // sps
+        steps = np.arange(first_step, last_step + 1)
+        state["first_half"] = 2 * first_step
+        state["table"] = drive(state["t0"] + 0.5 * dt * np.arange(2 * first_step, 2 * last_step + 5))
+        sensors = np.zeros((steps.size, 6))
+        qpos = np.zeros((steps.size, m.nq))
+        violation = np.zeros((steps.size, n_eq))
+        final = following is None
+        mujoco.set_mjcb_control(control)
+        try:
+            start = _time.perf_counter()
+            for k in range(steps.size):
+                # mj_step evaluates the sensors at the state it starts from; the very last needs a forward.
                 qpos[k] = d.qpos
-                if k < n - 1:
-                    mujoco.mj_step(m, d)
-                else:
+                if final and k == steps.size - 1:
                     mujoco.mj_forward(m, d)
+                else:
+                    mujoco.mj_step(m, d)
                 sensors[k] = d.sensordata[:6]
                 violation[k] = d.efc_pos[:n_eq]
-            if progress is not None:
-                progress(first)
-        wall = _time.perf_counter() - start
-    finally:
-        mujoco.set_mjcb_control(None)
-    gap = np.abs(violation).max(axis=1) if n_eq else np.zeros(n)
-    qadr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in ("px", "prot")]
-    quat = qpos[:, qadr[1]:qadr[1] + 4]
-    pose = np.concatenate([qpos[:, qadr[0]:qadr[0] + 3],
-                           Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_rotvec()], axis=1)
-    # The sensors give the load of the world on the mount subtree at the mount site;
-    # the wrench ON the mount (our sign) is its negative.
-    return EngineRun(time[::samples_per_step][:n], -sensors, pose, wall, dt, float(gap.max()))
+                if progress is not None and k % 1000 == 999:
+                    progress(offset + (k + 1) * sps)
+            wall = _time.perf_counter() - start
+        finally:
+            mujoco.set_mjcb_control(None)
+        quat = qpos[:, qadr[1]:qadr[1] + 4]
+        pose = np.concatenate([qpos[:, qadr[0]:qadr[0] + 3],
+                               Rotation.from_quat(quat[:, [1, 2, 3, 0]]).as_rotvec()], axis=1)
+        # The sensors give the load of the world on the mount subtree at the mount site;
+        # the wrench ON the mount (our sign) is its negative.
+        if progress is not None:
+            progress(offset + t.size)
+        yield EngineRun(t[steps * sps - offset], -sensors, pose, wall, dt,
+                        float(np.abs(violation).max()) if n_eq and steps.size else 0.0)
+        offset += t.size
+        before_t, before_f = t[-SPLINE_HALO:], f[-SPLINE_HALO:]
+        current = following
 
 
 def engine_modes(model: Simulator) -> Modes:
