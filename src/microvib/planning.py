@@ -76,13 +76,6 @@ def raised_cosine_envelope(t, duration: float, ramp: float) -> np.ndarray:
     return np.sin(0.5 * np.pi * rise) ** 2 * np.sin(0.5 * np.pi * fall) ** 2
 
 
-def _chunked(fn, n: int, *arrays):
-    """Apply ``fn`` to consecutive sample chunks of ``arrays`` and concatenate."""
-    if n <= CHUNK:
-        return fn(*arrays)
-    return np.concatenate([fn(*(a[s:s + CHUNK] for a in arrays)) for s in range(0, n, CHUNK)])
-
-
 @dataclass(frozen=True)
 class Plan:
     """A planned drive with the motion it produces under the model.
@@ -689,14 +682,11 @@ def plan_paper(model: Simulator, target, *, sample_rate: float = 20_000.0, durat
     """
     _check_request(target, sample_rate, duration, ramp)
     t = _time_grid(sample_rate, duration)
-    n = t.size
     w_target = _ramped(target, t[-1], ramp)(t)
     accel = np.linalg.solve(wrench_matrix(model), w_target.T).T          # eq. (70)
     twist = cumulative_trapezoid(accel, t, axis=0, initial=0.0)          # eq. (71)
     pose = cumulative_trapezoid(twist, t, axis=0, initial=0.0)
-    both = _chunked(lambda q, v, a_: np.concatenate(inverse_dynamics_and_wrench(model, q, v, a_), axis=1),
-                    n, pose, twist, accel)                                                   # eq. (72)
-    forces, wrench = both[:, :6], both[:, 6:]
+    forces, wrench = inverse_dynamics_and_wrench(model, pose, twist, accel)         # eq. (72)
     diagnostics = {"final_pose": pose[-1].tolist(), "final_twist": twist[-1].tolist()}
     return Plan(Trajectory(t, pose, twist, accel, forces, wrench), w_target, np.zeros_like(w_target),
                 "paper", sample_rate, t[-1], ramp, diagnostics)
@@ -792,11 +782,6 @@ class DriveMonitor:
         """Per leg: peak force [N], peak stroke [m], peak velocity [m/s]."""
         return [{"leg": i + 1, "peak_force_n": float(self.peak_force[i]), "peak_stroke_m": float(self.peak_stroke[i]),
                  "peak_velocity_m_s": float(self.peak_velocity[i])} for i in range(6)]
-
-
-def check_limits(model: Simulator, plan: Plan, frequencies=None) -> None:
-    """Raise :class:`LimitError` naming leg, time and driving frequency if a limit is exceeded (see :class:`DriveMonitor`)."""
-    DriveMonitor(model, frequencies).update(plan.trajectory)
 
 
 def compensate_zero_order_hold(forces: np.ndarray, sample_rate: float) -> np.ndarray:
