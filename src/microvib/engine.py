@@ -185,11 +185,9 @@ def run_drive(model: Simulator, time, forces, *, samples_per_step: int = 1, prog
 def run_drive_blocks(model: Simulator, blocks, *, samples_per_step: int = 1, progress=None):
     """:func:`run_drive` on a drive that arrives in consecutive blocks; yields an :class:`EngineRun` per block.
 
-    Memory stays bounded by the block size. Each block reads the drive
-    through a quintic spline over the block and
-    :data:`microvib.simulation.SPLINE_HALO` samples either side (the same
-    rule as :func:`microvib.simulation.simulate_blocks`), so the result is
-    that of the whole drive to rounding.
+    Memory stays bounded by the block size. Each block reads the drive as
+    :func:`microvib.simulation.drive_blocks` says, so the result is that of
+    the whole drive to rounding.
 
     Parameters
     ----------
@@ -200,15 +198,12 @@ def run_drive_blocks(model: Simulator, blocks, *, samples_per_step: int = 1, pro
     """
     from scipy.spatial.transform import Rotation
 
-    from .simulation import SPLINE_HALO, DriveSignal
+    from .simulation import SPLINE_HALO, drive_blocks
 
     mujoco = _mujoco()
     sps = int(samples_per_step)
     if not 1 <= sps <= SPLINE_HALO:
         raise MicrovibError(f"--samples-per-step must lie in [1, {SPLINE_HALO}], got {samples_per_step!r}")
-    pieces = iter(blocks)
-    current = next(pieces, None)
-    before_t, before_f = np.zeros(0), np.zeros((0, 6))
     offset = 0                         # index of the block's first sample in the whole drive
     m = None
     state = {}
@@ -216,9 +211,7 @@ def run_drive_blocks(model: Simulator, blocks, *, samples_per_step: int = 1, pro
     def control(_m, _d):          # called at every RK4 stage: kept to one index and one copy
         _d.ctrl[:] = state["table"][int((_d.time - state["t0"]) * state["inv_half"] + 0.5) - state["first_half"]]
 
-    while current is not None:
-        following = next(pieces, None)
-        t, f = np.asarray(current[0], dtype=float), np.asarray(current[1], dtype=float)
+    for t, _, drive, final in drive_blocks(blocks):
         if m is None:
             dt = float(t[1] - t[0]) * sps
             m, d = build(model, dt)
@@ -226,9 +219,6 @@ def run_drive_blocks(model: Simulator, blocks, *, samples_per_step: int = 1, pro
             state.update(t0=t[0], inv_half=2.0 / dt)
             n_eq = 3 * m.neq                # each connect equality is three scalar constraints
             qadr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in ("px", "prot")]
-        after_t, after_f = (np.zeros(0), np.zeros((0, 6))) if following is None else (
-            np.asarray(following[0][:SPLINE_HALO], dtype=float), np.asarray(following[1][:SPLINE_HALO], dtype=float))
-        drive = DriveSignal(np.concatenate([before_t, t, after_t]), np.concatenate([before_f, f, after_f]))
         # Engine steps that start on a sample of this block; RK4 reads the drive at t, t + dt/2, t + dt.
         first_step = -(-offset // sps)
         last_step = (offset + t.size - 1) // sps
@@ -238,7 +228,6 @@ def run_drive_blocks(model: Simulator, blocks, *, samples_per_step: int = 1, pro
         sensors = np.zeros((steps.size, 6))
         qpos = np.zeros((steps.size, m.nq))
         violation = np.zeros((steps.size, n_eq))
-        final = following is None
         mujoco.set_mjcb_control(control)
         try:
             start = _time.perf_counter()
@@ -266,8 +255,6 @@ def run_drive_blocks(model: Simulator, blocks, *, samples_per_step: int = 1, pro
         yield EngineRun(t[steps * sps - offset], -sensors, pose, wall, dt,
                         float(np.abs(violation).max()) if n_eq and steps.size else 0.0)
         offset += t.size
-        before_t, before_f = t[-SPLINE_HALO:], f[-SPLINE_HALO:]
-        current = following
 
 
 def engine_modes(model: Simulator) -> Modes:

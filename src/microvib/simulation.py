@@ -143,6 +143,28 @@ def simulate(model: Simulator, force, time, *, initial_pose=None, initial_twist=
 SPLINE_HALO = 64
 
 
+def drive_blocks(blocks):
+    """Each block of a drive with the reader for it: ``(time (m,), forces (m, 6), DriveSignal, last)``.
+
+    The :class:`DriveSignal` is a quintic spline over the block and
+    :data:`SPLINE_HALO` samples of each neighbouring block, so that reading
+    the drive block by block gives what the whole drive's spline gives, to
+    rounding. ``last`` is true for the final block.
+    """
+    pieces = iter(blocks)
+    current = next(pieces, None)
+    before_t, before_f = np.zeros(0), np.zeros((0, 6))
+    while current is not None:
+        following = next(pieces, None)
+        t, f = np.asarray(current[0], dtype=float), as_samples(current[1], 6, "forces")
+        after_t, after_f = (np.zeros(0), np.zeros((0, 6))) if following is None else (
+            np.asarray(following[0][:SPLINE_HALO], dtype=float), as_samples(following[1], 6, "forces")[:SPLINE_HALO])
+        yield t, f, DriveSignal(np.concatenate([before_t, t, after_t]), np.concatenate([before_f, f, after_f])), \
+            following is None
+        before_t, before_f = t[-SPLINE_HALO:], f[-SPLINE_HALO:]
+        current = following
+
+
 def simulate_blocks(model: Simulator, blocks, *, rtol: float = 1e-12, atol: float = 1e-16, progress=None):
     """Simulate from rest under a drive that arrives in consecutive blocks; yield each block's trajectory.
 
@@ -163,20 +185,11 @@ def simulate_blocks(model: Simulator, blocks, *, rtol: float = 1e-12, atol: floa
     Trajectory
         The motion and base wrench at the samples of each block, the same
         (to the integrator's tolerance) as :func:`simulate` on the whole
-        drive: each block reads the drive through a quintic spline over the
-        block and :data:`SPLINE_HALO` samples either side.
+        drive (the drive is read as :func:`drive_blocks` says).
     """
-    pieces = iter(blocks)
-    current = next(pieces, None)
-    before_t, before_f = np.zeros(0), np.zeros((0, 6))
     state = np.zeros(12)
     t_end = None
-    while current is not None:
-        following = next(pieces, None)
-        t, f = np.asarray(current[0], dtype=float), as_samples(current[1], 6, "forces")
-        after_t, after_f = (np.zeros(0), np.zeros((0, 6))) if following is None else (
-            np.asarray(following[0][:SPLINE_HALO], dtype=float), as_samples(following[1], 6, "forces")[:SPLINE_HALO])
-        drive = DriveSignal(np.concatenate([before_t, t, after_t]), np.concatenate([before_f, f, after_f]))
+    for t, _, drive, _ in drive_blocks(blocks):
         times = t if t_end is None else np.concatenate([[t_end], t])
         piece = simulate(model, drive, times, initial_pose=state[:6], initial_twist=state[6:], rtol=rtol, atol=atol,
                          progress=progress)
@@ -186,5 +199,3 @@ def simulate_blocks(model: Simulator, blocks, *, rtol: float = 1e-12, atol: floa
         yield piece
         state = np.concatenate([piece.pose[-1], piece.twist[-1]])
         t_end = t[-1]
-        before_t, before_f = t[-SPLINE_HALO:], f[-SPLINE_HALO:]
-        current = following
