@@ -203,7 +203,6 @@ class _PassStore:
     WIDTH = 12
 
     def __init__(self, n: int, in_memory: bool):
-        self.n = n
         if in_memory:
             self._rows, self._file = np.zeros((n, self.WIDTH)), None
         else:
@@ -313,9 +312,10 @@ class SplineCorrection:
 
     def __init__(self, duration: float, washout: float, coefficients=None):
         self.duration, self.washout = duration, washout
-        intervals = max(4, int(np.ceil(duration / washout)))
+        self.intervals = max(4, int(np.ceil(duration / washout)))
         k = self.DEGREE
-        self.knots = np.concatenate([np.zeros(k), np.linspace(0.0, duration, intervals + 1), np.full(k, duration)])
+        self.knots = np.concatenate([np.zeros(k), np.linspace(0.0, duration, self.intervals + 1),
+                                     np.full(k, duration)])
         size = self.knots.size - k - 1
         self.free = np.arange(2, size - 2)                # the rest would be non-zero, or sloped, at an end
         self.coefficients = np.zeros((size, 6)) if coefficients is None else np.asarray(coefficients, dtype=float)
@@ -323,7 +323,7 @@ class SplineCorrection:
 
     @property
     def band_hz(self) -> float:
-        return 1.0 / (self.duration / (self.knots.size - 2 * self.DEGREE - 1))
+        return self.intervals / self.duration             # one over the knot spacing
 
     def _spline(self, order):
         if self._splines is None:
@@ -420,7 +420,9 @@ class ExactPlanStream:
     drift, so a second pass with it refines ``c`` from the pose it ends at
     (``c += A0 q(T) / int B2``), until the predicted end pose is below
     ``rest_tol`` of the peak motion (two passes for Table 4); the last pass
-    plans target plus correction and yields the chunks.
+    plans target plus correction and yields the chunks. With ``washout``
+    the correction is a :class:`SplineCorrection` instead, refitted after
+    each pass to the slow motion and the end conditions (three passes).
 
     After iteration ``diagnostics`` holds the iterations per chunk, the
     final pose, the largest model-wrench residual and the correction's size.
@@ -510,7 +512,7 @@ class ExactPlanStream:
         the first pass, from the small-motion pose.
         """
         pose_start, rate_tail = np.zeros(6), np.zeros((0, 6))
-        for k, (s, e, m) in enumerate(self._windows()):
+        for s, e, m in self._windows():
             t = np.arange(s, m) * self.dt
             impulse, guess = self._store.read(s, m)
             momentum = -(impulse + correction.momentum(t))
@@ -521,7 +523,7 @@ class ExactPlanStream:
                 guess = guess - shift.displacement(t) @ self._A0_inv.T
             pose, twist, rate, iterations = self._pose(t, momentum, pose_start, rate_tail, guess, tol)
             core = e - s
-            yield k, s, e, t, impulse, pose, twist[:core], momentum, iterations
+            yield s, e, t, pose, twist[:core], momentum, iterations
             if e < self.n:
                 pose_start, rate_tail = pose[core], rate[core - 2:core]
 
@@ -559,16 +561,16 @@ class ExactPlanStream:
             correction = SplineCorrection(self.duration, self.washout)
         shift = None
         self.search = []
-        step = max(1, int(round((self.washout or self.duration) / 40 / self.dt)))
+        step = max(1, int(round((self.washout or 0.0) / 40 / self.dt)))
         for p in range(max_passes):
             self._scale = 1e-300
             slow_t, slow_y = [], []
-            for k, s, e, t, impulse, pose, twist, momentum, _ in self._walk(correction, self.SEARCH_TOL, shift):
+            for s, e, t, pose, _, momentum, _ in self._walk(correction, self.SEARCH_TOL, shift):
                 self._store.write_pose(s, pose)
-                core = e - s
-                first = (-s) % step
-                slow_t.append(t[first:core:step])
-                slow_y.append(pose[first:core:step] @ self._A0.T)
+                if self.washout is not None:     # every step-th sample of the motion, for the fit
+                    first = (-s) % step
+                    slow_t.append(t[first:e - s:step])
+                    slow_y.append(pose[first:e - s:step] @ self._A0.T)
                 if self.progress is not None:
                     self.progress(f"correction pass {p + 1}", e, self.n)
             self._pose_stored = True
@@ -594,7 +596,7 @@ class ExactPlanStream:
         self._scale = 1e-300
         residual, correction_peak, target_peak, iterations = 0.0, np.zeros(6), np.zeros(6), []
         peak_pose = np.zeros(6)
-        for _, s, e, t, _, pose, twist, _, it in self._walk(self.correction, self.tol, self._shift):
+        for s, e, t, pose, twist, _, it in self._walk(self.correction, self.tol, self._shift):
             core = e - s
             correction = self.correction.wrench(t[:core])
             peak_pose = np.maximum(peak_pose, np.max(np.abs(pose[:core]), axis=0))
