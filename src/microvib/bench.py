@@ -17,7 +17,7 @@ import numpy as np
 
 from .config import default_wheel_path, load_model, load_wheel
 from .dynamics import inverse_dynamics_and_wrench, mount_wrench, newton_euler
-from .io_csv import LEG_COLUMNS, SeriesWriter, default_target
+from .io_csv import default_target, write_drive_stream
 from .kinematics import twist_from_pose_rates
 from .planning import CHUNK, DriveMonitor, ExactPlanStream
 
@@ -94,11 +94,7 @@ def mujoco_inverse_rate(model, n=20_000) -> float:
 def plan_to_file(model, target, path, *, sample_rate, duration, ramp, washout=None):
     """Plan ``target`` chunk by chunk and write the drive to ``path`` (CSV or .npy), as ``microvib plan`` does."""
     stream = ExactPlanStream(model, target, sample_rate=sample_rate, duration=duration, ramp=ramp, washout=washout)
-    monitor = DriveMonitor(model)
-    with SeriesWriter(path, LEG_COLUMNS, rows=stream.n) as writer:
-        for chunk in stream:
-            monitor.update(chunk.trajectory)
-            writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces)
+    write_drive_stream(path, stream, DriveMonitor(model))
     return stream
 
 

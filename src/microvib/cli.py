@@ -160,7 +160,7 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     so memory does not grow with --duration.
     """
     from .config import load_model
-    from .io_csv import LEG_COLUMNS, SeriesWriter, sidecar, write_columns, write_json
+    from .io_csv import LEG_COLUMNS, sidecar, write_columns, write_drive_stream, write_json
     from .planning import (DriveMonitor, ExactPlanStream, compensate_zero_order_hold, plan_exact,
                            plan_frequency_domain, plan_paper)
 
@@ -180,10 +180,7 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
         if method == "exact" and not zoh:
             stream = ExactPlanStream(model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp,
                                      washout=washout, progress=progress)
-            with SeriesWriter(out, LEG_COLUMNS, rows=stream.n) as writer:
-                for chunk in stream:
-                    monitor.update(chunk.trajectory)
-                    writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces)
+            write_drive_stream(out, stream, monitor)
             n, diagnostics, planned_duration = stream.n, stream.diagnostics, stream.duration
         else:
             extra = {"washout": washout} if method == "exact" else {}

@@ -449,3 +449,17 @@ class SeriesWriter:
             self._stack.__exit__(ValueError, error, None)        # removes the temporary file
             raise error
         return self._stack.__exit__(kind, value, tb)
+
+
+def write_drive_stream(path, stream, monitor=None) -> None:
+    """Write a streamed plan's leg forces to ``path`` chunk by chunk, atomically (CSV or ``.npy``).
+
+    ``stream`` is a :class:`microvib.planning.ExactPlanStream`; ``monitor``
+    (a :class:`microvib.planning.DriveMonitor`), when given, sees every
+    chunk first, so a limit it raises leaves no file behind.
+    """
+    with SeriesWriter(path, LEG_COLUMNS, rows=stream.n) as writer:
+        for chunk in stream:
+            if monitor is not None:
+                monitor.update(chunk.trajectory)
+            writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces)
