@@ -134,7 +134,7 @@ def test_rig_draw_gives_a_machine_within_the_tolerances_and_the_same_one_for_the
     assert abs(built.platform_mass / paper_model.platform_mass - 1) <= 0.05
     assert abs(built.stiffness / paper_model.stiffness - 1) <= 0.10
     assert 0 <= built.damping <= 5.0
-    assert np.all(np.abs(np.asarray(rig.force_gain) - 1) <= 0.03) and np.ptp(rig.force_gain) > 0
+    assert np.all(np.abs(np.asarray(rig.machine.force_gain) - 1) <= 0.03) and np.ptp(rig.machine.force_gain) > 0
     assert rig.plate is not None and np.all(np.abs(rig.sensitivity_error) <= 0.01)
 
 
@@ -158,7 +158,7 @@ def test_a_drawn_rig_keeps_the_designs_coils_with_their_force_constants_spread(t
     rig = load_rig(rig_file).rig
     K = rig.machine.actuators.force_constant
     assert np.all(np.abs(K / 12.0 - 1) <= 0.03) and np.ptp(K) > 0 and rig.machine.actuators.max_voltage == 40.0
-    assert np.all(np.asarray(rig.force_gain) == 1.0)
+    assert np.all(np.asarray(rig.machine.force_gain) == 1.0)
 
 
 def test_the_noise_of_a_play_changes_with_the_drive_but_not_for_the_same_drive(tmp_path):

@@ -674,7 +674,7 @@ def frf(config: Optional[Path] = ConfigOption,
 
     from .config import load_model
     from .files import atomic_output
-    from .small_motion import command_response, frequency_response
+    from .small_motion import drive_response
     from .targets import CHANNELS
 
     from .files import check_outputs
@@ -683,7 +683,7 @@ def frf(config: Optional[Path] = ConfigOption,
     f = np.asarray(freq, dtype=float)
     if not np.all(np.isfinite(f)) or np.any(f < 0):
         raise MicrovibError(f"--freq must be finite and not negative, got {freq}")
-    G = frequency_response(model, f) if model.actuators is None else command_response(model, f)
+    G = drive_response(model, f)
     for k, fk in enumerate(f):
         typer.echo(f"{fk:g} Hz  |G| (rows {', '.join(CHANNELS)}; columns legs 1-6, "
                    f"{'N' if model.actuators is None else 'V'})")

@@ -6,6 +6,7 @@ the key (``[section] key``); unknown keys are refused with a suggestion.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import hashlib
 import tomllib
@@ -50,6 +51,10 @@ SCHEMA: dict[str, dict[str, tuple[str, bool, str]]] = {
         "max_force": ("N", False, "number"),
         "max_stroke": ("m", False, "number"),
     },
+    # optional: a drive of leg forces whose legs give force_gain times the command (a calibration's result)
+    "drive": {
+        "force_gain": ("", False, "per_leg"),
+    },
     # optional; when given, force_constant, resistance, inductance and amplifier are required
     "actuators": {
         "force_constant": ("N/A", False, "per_leg"),
@@ -82,6 +87,7 @@ MODEL_FILE_KEYS = {
     "mount_offset": "geometry.mount_offset",
     "max_force": "legs.max_force",
     "max_stroke": "legs.max_stroke",
+    "force_gain": "drive.force_gain",
 }
 
 _CIRCLE_KEYS = ("platform_radius", "base_radius", "height", "platform_angle", "base_angle")
@@ -125,7 +131,9 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     except tomllib.TOMLDecodeError as exc:
         raise ModelError("", f"not valid TOML: {exc}", source) from None
     try:
-        simulator = simulator_from_dict(values)
+        simulator = simulator_from_dict({k: v for k, v in values.items() if k != "measurement"})
+        if "measurement" in values:      # how the machine is measured (a rig file): checked, used by load_rig
+            rig_from_table(simulator, values["measurement"])
     except ModelError as exc:
         raise exc.with_source(source) from None
     return LoadedModel(simulator, source, text, values)
@@ -248,6 +256,8 @@ def simulator_from_dict(values: dict) -> Simulator:
     opt = {k: _number("legs", k, legs[k]) for k in ("max_force", "max_stroke") if k in legs}
     if "actuators" in values:
         opt["actuators"] = actuators_from_dict(values["actuators"])
+    if "force_gain" in values.get("drive", {}):
+        opt["force_gain"] = _per_channel("drive", "force_gain", values["drive"]["force_gain"], 6)
     try:
         return Simulator(
             base_joints=base,
@@ -480,60 +490,57 @@ class LoadedRig:
 
 
 def load_rig(path) -> LoadedRig:
-    """Read a rig file: a model file (the machine as built) plus optional ``[drive]`` and ``[measurement]`` tables.
+    """Read a rig file: a model file (the machine as built, ``[drive] force_gain`` its legs' actual over
+    commanded forces) with an optional ``[measurement]`` table.
 
-    ``[drive] force_gain`` (one number or six) is each leg's actual over
-    commanded force. Without ``[measurement]`` the rig measures ideally (the
-    wrench itself, no noise, no delay). Errors name the file and the key.
+    Without ``[measurement]`` the rig measures ideally (the wrench itself, no
+    noise, no delay). Errors name the file and the key.
     """
+    loaded = load_model(path)
+    try:
+        rig = rig_from_table(loaded.simulator, loaded.values.get("measurement", {}))
+    except ModelError as exc:
+        raise exc.with_source(loaded.source) from None
+    return LoadedRig(loaded, rig)
+
+
+def rig_from_table(simulator: Simulator, table: dict):
+    """The :class:`~microvib.rig.VirtualRig` of ``simulator`` measured as a ``[measurement]`` table says."""
     from .rig import VirtualRig
 
-    source = str(path)
-    text, values = _read_toml(path, "rig")
-    table = values.pop("measurement", {})
-    drive_table = values.pop("drive", {})
-    try:
-        simulator = simulator_from_dict(values)
-        if not isinstance(drive_table, dict) or set(drive_table) - {"force_gain"}:
-            raise ModelError("drive", "a rig's [drive] table has one key, force_gain (actual over commanded force)")
-        force_gain = _per_channel("drive", "force_gain", drive_table.get("force_gain", 1.0), 6)
-        if np.any(np.abs(force_gain - 1) > 0.5):
-            raise ModelError("drive.force_gain", "must lie within 50 % of 1")
-        if not isinstance(table, dict):
-            raise ModelError("measurement", "must be a table")
-        _refuse_unknown(table, MEASUREMENT_KEYS, "measurement")
-        kind = table.get("kind", "ideal")
-        if kind not in ("ideal", "plate"):
-            raise ModelError("measurement.kind", f"must be 'ideal' or 'plate', got {kind!r}")
-        if (kind == "plate") != ("plate" in table):
-            raise ModelError("measurement.plate", "kind = 'plate' goes with a [measurement.plate] table, and only it")
-        plate = plate_from_dict(table["plate"], "measurement.plate") if kind == "plate" else None
-        channels = 6 if plate is None else 8
-        options = {}
-        for key, name in (("sensitivity", "sensitivity_error"), ("natural_frequency", "natural_frequency"),
-                          ("damping_ratio", "damping_ratio"), ("noise_density", "noise_density")):
-            if key in table:
-                options[name] = _per_channel("measurement", key, table[key], channels)
-        if "cross_talk" in table:
-            matrix = _array("measurement", "cross_talk", table["cross_talk"], f"a {channels}x{channels} matrix")
-            if matrix.shape != (channels, channels):
-                raise ModelError("measurement.cross_talk", f"must be a {channels}x{channels} matrix, got shape "
-                                                           f"{matrix.shape}")
-            options["cross_talk"] = matrix
-        for key in ("anti_alias_hz", "latency"):
-            if key in table:
-                options[key] = _number("measurement", key, table[key])
-        for key in ("anti_alias_order", "oversampling", "seed"):
-            if key in table:
-                value = table[key]
-                if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "seed" else 1):
-                    raise ModelError(f"measurement.{key}", f"must be a whole number, got {value!r}")
-                options[key] = value
-        rig = VirtualRig(simulator, plate, force_gain=force_gain, **options)
-        rig._chains(20_000.0)         # validates the chain's settings now, naming the key
-    except ModelError as exc:
-        raise exc.with_source(source) from None
-    return LoadedRig(LoadedModel(simulator, source, text, values), rig)
+    if not isinstance(table, dict):
+        raise ModelError("measurement", "must be a table")
+    _refuse_unknown(table, MEASUREMENT_KEYS, "measurement")
+    kind = table.get("kind", "ideal")
+    if kind not in ("ideal", "plate"):
+        raise ModelError("measurement.kind", f"must be 'ideal' or 'plate', got {kind!r}")
+    if (kind == "plate") != ("plate" in table):
+        raise ModelError("measurement.plate", "kind = 'plate' goes with a [measurement.plate] table, and only it")
+    plate = plate_from_dict(table["plate"], "measurement.plate") if kind == "plate" else None
+    channels = 6 if plate is None else 8
+    options = {}
+    for key, name in (("sensitivity", "sensitivity_error"), ("natural_frequency", "natural_frequency"),
+                      ("damping_ratio", "damping_ratio"), ("noise_density", "noise_density")):
+        if key in table:
+            options[name] = _per_channel("measurement", key, table[key], channels)
+    if "cross_talk" in table:
+        matrix = _array("measurement", "cross_talk", table["cross_talk"], f"a {channels}x{channels} matrix")
+        if matrix.shape != (channels, channels):
+            raise ModelError("measurement.cross_talk", f"must be a {channels}x{channels} matrix, got shape "
+                                                       f"{matrix.shape}")
+        options["cross_talk"] = matrix
+    for key in ("anti_alias_hz", "latency"):
+        if key in table:
+            options[key] = _number("measurement", key, table[key])
+    for key in ("anti_alias_order", "oversampling", "seed"):
+        if key in table:
+            value = table[key]
+            if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "seed" else 1):
+                raise ModelError(f"measurement.{key}", f"must be a whole number, got {value!r}")
+            options[key] = value
+    rig = VirtualRig(simulator, plate, **options)
+    rig._chains(20_000.0)         # validates the chain's settings now, naming the key
+    return rig
 
 
 def _per_channel(section: str, key: str, value, channels: int) -> np.ndarray:
@@ -612,51 +619,66 @@ def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
     kind = measurement.get("kind", "ideal")
     channels = 8 if kind == "plate" else 6
     sensitivity = spread("sensitivity", channels)
-
-    def fmt(v) -> str:
-        """A TOML value."""
-        if isinstance(v, (list, tuple, np.ndarray)):
-            return "[" + ", ".join(fmt(x) for x in v) + "]"
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return '"' + v + '"'
-        return repr(v) if isinstance(v, int) else repr(float(v))
-
-    lines = [f"# A machine as built, drawn from {design.source} and {source} with seed {seed}.",
-             "[geometry]", f"base_joints = {fmt(base.tolist())}", f"platform_joints = {fmt(top.tolist())}",
-             f"mount_offset = {sim.mount_offset!r}", "", "[platform]",
-             f"mass = {sim.platform_mass * (1 + spread('platform_mass'))!r}",
-             f"com = {fmt(sim.platform_com.tolist())}", f"inertia = {fmt(0.5 * (inertia + inertia.T))}", "",
-             "[legs]",
-             f"upper_mass = {sim.upper_mass * leg!r}", f"upper_com = {sim.upper_com!r}",
-             f"upper_inertia = {sim.upper_inertia!r}", f"lower_mass = {sim.lower_mass * leg!r}",
-             f"lower_com = {sim.lower_com!r}", f"lower_inertia = {sim.lower_inertia!r}",
-             f"stiffness = {sim.stiffness * (1 + spread('stiffness'))!r}",
-             f"damping = {sim.damping + rng.uniform(0, 1) * t.get('damping', 0.0)!r}"]
-    for key in ("max_force", "max_stroke"):
-        if getattr(sim, key) is not None:
-            lines.append(f"{key} = {getattr(sim, key)!r}")
+    platform_mass = sim.platform_mass * (1 + spread("platform_mass"))
+    stiffness = sim.stiffness * (1 + spread("stiffness"))
+    damping = sim.damping + rng.uniform(0, 1) * t.get("damping", 0.0)
+    given = measurement.get("sensitivity", 0.0)
+    measurement["sensitivity"] = (np.broadcast_to(np.asarray(given, dtype=float), (channels,)) + sensitivity).tolist()
     coils = sim.actuators
-    if coils is None:                    # a force drive: the legs' gains are the rig's
-        lines += ["", "[drive]", f"force_gain = {fmt(gains.tolist())}"]
-    else:                                # commands: the coils' force constants carry the spread
-        lines += ["", "[actuators]", f"force_constant = {fmt((coils.force_constant * gains).tolist())}",
+    gain_of = ({"force_gain": gains} if coils is None        # a force drive: the legs' gains
+               else {"actuators": dataclasses.replace(coils, force_constant=coils.force_constant * gains)})
+    try:                                   # the drawn machine must itself be a valid model
+        drawn_machine = sim.replace(
+            base_joints=base, platform_joints=top - top.mean(axis=0), platform_origin=top.mean(axis=0),
+            platform_mass=platform_mass, platform_inertia=0.5 * (inertia + inertia.T), upper_mass=sim.upper_mass * leg,
+            lower_mass=sim.lower_mass * leg, stiffness=stiffness, damping=damping, **gain_of)
+    except ModelError as exc:
+        raise ModelError("tolerances", f"the drawn machine is not a valid model ({exc}): tolerances too wide?",
+                         source) from None
+    return model_file_text(drawn_machine, f"A machine as built, drawn from {design.source} and {source} with seed "
+                                          f"{seed}.", measurement)
+
+
+def _toml_value(v) -> str:
+    """A TOML value: numbers at full precision, lists, booleans, strings."""
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, (bool, np.bool_)):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v + '"'
+    return repr(v) if isinstance(v, int) else repr(float(v))
+
+
+def model_file_text(sim: Simulator, comment: str, measurement: dict | None = None) -> str:
+    """A model file (TOML text) for ``sim``: joints explicit in ``{B}``, every value at full precision.
+
+    ``measurement`` (a ``[measurement]`` table, with an optional ``plate``
+    sub-table) makes it a rig file as well. ``load_model`` of the text gives ``sim`` back.
+    """
+    fmt = _toml_value
+    lines = [f"# {line}" for line in comment.splitlines()]
+    lines += ["[geometry]", f"base_joints = {fmt(sim.base_joints.tolist())}",
+              f"platform_joints = {fmt((sim.platform_joints + sim.platform_origin).tolist())}",
+              f"mount_offset = {sim.mount_offset!r}", "", "[platform]", f"mass = {sim.platform_mass!r}",
+              f"com = {fmt(sim.platform_com.tolist())}", f"inertia = {fmt(sim.platform_inertia.tolist())}", "",
+              "[legs]"]
+    lines += [f"{key} = {getattr(sim, key)!r}" for key in ("upper_mass", "upper_com", "upper_inertia", "lower_mass",
+                                                           "lower_com", "lower_inertia", "stiffness", "damping")]
+    lines += [f"{key} = {getattr(sim, key)!r}" for key in ("max_force", "max_stroke") if getattr(sim, key) is not None]
+    if np.any(sim.force_gain != 1.0):
+        lines += ["", "[drive]", f"force_gain = {fmt(sim.force_gain.tolist())}"]
+    coils = sim.actuators
+    if coils is not None:
+        lines += ["", "[actuators]", f"force_constant = {fmt(coils.force_constant.tolist())}",
                   f"resistance = {fmt(coils.resistance.tolist())}", f"inductance = {fmt(coils.inductance.tolist())}",
                   f"amplifier = {fmt(coils.amplifier)}", f"amplifier_gain = {fmt(coils.amplifier_gain.tolist())}"]
         lines += [f"{key} = {fmt(getattr(coils, key))}" for key in ("current_bandwidth", "max_current", "max_voltage")
                   if getattr(coils, key) is not None]
-    lines += ["", "[measurement]"]
-    given = measurement.get("sensitivity", 0.0)
-    measurement["sensitivity"] = (np.broadcast_to(np.asarray(given, dtype=float), (channels,)) + sensitivity).tolist()
-    plate = measurement.pop("plate", None)
-    lines += [f"{k} = {fmt(v)}" for k, v in measurement.items()]
-    if plate is not None:
-        lines += ["", "[measurement.plate]"] + [f"{k} = {fmt(v)}" for k, v in plate.items()]
-    text = "\n".join(lines) + "\n"
-    try:                                   # the drawn machine must itself be a valid model
-        simulator_from_dict({k: v for k, v in tomllib.loads(text).items() if k not in ("drive", "measurement")})
-    except ModelError as exc:
-        raise ModelError("tolerances", f"the drawn machine is not a valid model ({exc}): tolerances too wide?",
-                         source) from None
-    return text
+    if measurement is not None:
+        measurement = dict(measurement)
+        plate = measurement.pop("plate", None)
+        lines += ["", "[measurement]"] + [f"{k} = {fmt(v)}" for k, v in measurement.items()]
+        if plate is not None:
+            lines += ["", "[measurement.plate]"] + [f"{k} = {fmt(v)}" for k, v in plate.items()]
+    return "\n".join(lines) + "\n"

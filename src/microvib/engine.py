@@ -97,10 +97,12 @@ def coil_control(model: Simulator):
 
     For a filter actuator ``act' = (ctrl - act) / tau`` with ``act = i``: a current amplifier's loop wants
     ``ctrl = G u``; a voltage amplifier's coil, ``L di/dt = G u - R i - K v``, wants ``ctrl = (G u - K v) / R``
-    with ``tau = L / R``. Motors take ``u`` (their gear holds ``K G``) or the leg force.
+    with ``tau = L / R``. Motors take ``u`` (their gear holds ``K G``) or the leg force (times ``force_gain``).
     """
     coils = model.actuators
-    if coils is None or (coils.amplifier == "current" and coils.current_bandwidth is None):
+    if coils is None:                    # leg-force commands: the legs give force_gain times them
+        return np.array(model.force_gain), np.zeros(6)
+    if coils.amplifier == "current" and coils.current_bandwidth is None:
         return np.ones(6), np.zeros(6)
     if coils.amplifier == "current":
         return np.asarray(coils.amplifier_gain, dtype=float), np.zeros(6)

@@ -29,9 +29,9 @@ def model_tone_response(model, frequencies, sample_rate: float) -> np.ndarray:
 
     What a model does not know of the rig (its filters and latency) is left for the iteration to take out.
     """
-    from .small_motion import command_response, frequency_response
+    from .small_motion import drive_response
     f = np.atleast_1d(np.asarray(frequencies, dtype=float))
-    G = frequency_response(model, f) if model.actuators is None else command_response(model, f)
+    G = drive_response(model, f)
     return G * (np.sinc(f / sample_rate) * np.exp(-1j * np.pi * f / sample_rate))[:, None, None]
 
 

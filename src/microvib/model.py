@@ -108,6 +108,11 @@ class Simulator:
     actuators : Actuators or None
         Voice coils and amplifiers: with them a drive is six amplifier
         commands [V]; without, six leg forces [N].
+    force_gain : ndarray, shape (6,)
+        For a drive of leg forces: each leg's actual over commanded force
+        (a calibration's result; ones by default). A planned drive is the
+        planned force over it, a simulation applies it to the drive. With
+        ``actuators`` it must be ones: the coils' force constants carry it.
     """
 
     base_joints: np.ndarray
@@ -130,8 +135,13 @@ class Simulator:
     ujoint_axes: np.ndarray = field(default=None)  # type: ignore[assignment]
     #: The voice coils and amplifiers (:class:`microvib.actuators.Actuators`), or None: drives are leg forces.
     actuators: object = None
+    force_gain: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self):
+        gain = np.ones(N_LEGS) if self.force_gain is None else np.array(
+            np.broadcast_to(np.asarray(self.force_gain, dtype=float), (N_LEGS,)))
+        gain.setflags(write=False)
+        object.__setattr__(self, "force_gain", gain)
         for name in ("base_joints", "platform_joints", "platform_origin",
                      "platform_com", "platform_inertia"):
             arr = np.array(getattr(self, name), dtype=float)
@@ -264,6 +274,13 @@ def validate(model: Simulator) -> None:
         value = getattr(model, name)
         if value is not None and (not np.isfinite(value) or value <= 0.0):
             raise ModelError(name, f"must be positive, got {value!r}")
+    gain = model.force_gain
+    if not np.all(np.isfinite(gain)) or np.any(np.abs(gain - 1.0) > 0.5):
+        raise ModelError("force_gain", f"each leg's actual over commanded force must lie within 50 % of 1, got "
+                                       f"{gain.tolist()}")
+    if model.actuators is not None and np.any(gain != 1.0):
+        raise ModelError("force_gain", "applies to drives of leg forces; with [actuators] the coils' force "
+                                       "constants carry each leg's gain")
     _check_plausible(model)
     principal_inertia_check(model.platform_inertia, "platform_inertia")
 

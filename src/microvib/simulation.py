@@ -185,6 +185,8 @@ def simulate(model: Simulator, force: Callable[[float], np.ndarray], time: np.nd
         raise RequestError("integrator", f"must be 'fixed' or 'reference', got {integrator!r}")
     y0 = np.concatenate([q0, v0])
     coils = model.actuators
+    if coils is None and np.any(model.force_gain != 1.0):
+        force = _scaled(force, model.force_gain)            # the legs give force_gain times the command
     if coils is not None and coils.amplifier == "current" and coils.current_bandwidth is None:
         force = _scaled(force, coils.force_constant * coils.amplifier_gain)    # an ideal current amp: F = K G u
         coils = None

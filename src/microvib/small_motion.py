@@ -75,3 +75,14 @@ def command_response(model: Simulator, frequencies) -> np.ndarray:
                + 1j * w * np.einsum("ji,kj,jl->kil", J, back_emf, J))
     inputs = np.einsum("ji,kj->kij", J, gain)                                             # J^T diag(gain)
     return -(w**2) * wrench_matrix(model)[None] @ np.linalg.solve(dynamic, inputs)
+
+
+def drive_response(model: Simulator, frequencies) -> np.ndarray:
+    """Small-motion response from the model's drive to the base wrench, (k, 6, 6), complex.
+
+    Leg-force commands (each leg gives ``force_gain`` times its command):
+    :func:`frequency_response` times ``diag(force_gain)``; amplifier commands: :func:`command_response`.
+    """
+    if model.actuators is not None:
+        return command_response(model, frequencies)
+    return frequency_response(model, frequencies) * model.force_gain[None, None, :]

@@ -22,7 +22,7 @@ from ..config import LoadedModel
 from ..errors import RequestError
 from ..planning import (DriveMonitor, ExactPlanStream, compensate_zero_order_hold, plan_exact,
                         plan_frequency_domain, plan_paper)
-from ..planning.commands import commands_for_plan
+from ..planning.commands import commands_for_plan, force_commands
 from ..planning.request import StageProgress
 from .output import write_json
 from .provenance import sidecar, target_provenance
@@ -98,8 +98,8 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
                           np.max(np.abs(currents), axis=0), "peak_voltage_v": np.max(np.abs(voltages), axis=0)}
         else:
             forces = compensate_zero_order_hold(result.leg_forces, sample_rate) if zoh else result.leg_forces
-            monitor.update(dataclasses.replace(result.trajectory, leg_forces=forces))   # what is written
-            write_columns(path, LEG_COLUMNS, result.time, forces)
+            monitor.update(dataclasses.replace(result.trajectory, leg_forces=forces))   # what the legs give
+            write_columns(path, LEG_COLUMNS, result.time, force_commands(model, forces))
         samples, diagnostics, planned_duration = result.time.size, result.diagnostics, result.duration
     meta = {
         "kind": "microvib drive", "model": loaded.source, "model_sha256": loaded.sha256, **provenance,

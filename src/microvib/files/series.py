@@ -326,7 +326,8 @@ def read_wrench(path):
 
 
 def write_drive_stream(path, stream, monitor=None) -> None:
-    """Write a streamed plan's leg forces to ``path`` chunk by chunk, atomically (CSV or ``.npy``).
+    """Write a streamed plan's leg-force commands (forces over the model's ``force_gain``) to ``path`` chunk by
+    chunk, atomically (CSV or ``.npy``).
 
     ``stream`` is a :class:`microvib.planning.ExactPlanStream`; ``monitor``
     (a :class:`microvib.planning.DriveMonitor`), when given, sees every
@@ -336,4 +337,4 @@ def write_drive_stream(path, stream, monitor=None) -> None:
         for chunk in stream:
             if monitor is not None:
                 monitor.update(chunk.trajectory)
-            writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces)
+            writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces / stream.model.force_gain)

@@ -11,6 +11,7 @@ planned pose and twist (eq. 6). The limits ``max_current`` and
 
 from __future__ import annotations
 
+import numpy as np
 from scipy.interpolate import make_interp_spline
 
 from .. import compiled
@@ -30,3 +31,13 @@ def commands_for_plan(model: Simulator, trajectory: Trajectory):
     check_limit("current", coils.max_current, "A", trajectory.time, currents)
     check_limit("voltage", coils.max_voltage, "V", trajectory.time, voltages)
     return commands, currents, voltages
+
+
+def force_commands(model: Simulator, forces) -> np.ndarray:
+    """The drive of leg-force commands (n, 6) that gives the planned ``forces``: each over its leg's ``force_gain``.
+
+    A calibrated model (``[drive] force_gain``) knows that leg ``i`` gives
+    ``force_gain[i]`` times what it is commanded; its plans stay drives of
+    leg forces, divided by that gain.
+    """
+    return np.asarray(forces, dtype=float) / model.force_gain
