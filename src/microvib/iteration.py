@@ -21,7 +21,7 @@ import numpy as np
 from .errors import RequestError
 from .planning.request import raised_cosine_envelope
 from .spectrum import extract_tones
-from .targets import ToneTable
+from .targets import SampledTarget, ToneTable
 
 
 def model_tone_response(model, frequencies, sample_rate: float) -> np.ndarray:
@@ -100,3 +100,26 @@ def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp:
     finite = error_pct[np.isfinite(error_pct)]
     return Correction(np.asarray(drive, dtype=float) + step, error_pct, float(finite.max()) if finite.size else 0.0,
                       dropped)
+
+
+def through_inverse(target, time, response_at) -> object:
+    """The wrench to make so that a measuring chain shows ``target``: ``r_true(f) = M(f)^-1 r(f)``.
+
+    ``response_at(frequencies) -> (k, 6, 6)`` is the chain's response from
+    the true wrench to the measured (e.g. a calibrated
+    :meth:`~microvib.rig.VirtualRig.measuring_response`). A tone table stays a
+    tone table (its phasors through ``M^-1``, channel by channel and across
+    channels); any other target is sampled at ``time`` and corrected line by
+    line of its discrete Fourier transform (a :class:`SampledTarget`).
+    """
+    if isinstance(target, ToneTable):
+        M = response_at(target.frequencies)
+        r = target.amplitudes * np.exp(1j * target.phases)
+        true = np.linalg.solve(M, r[:, :, None])[:, :, 0]
+        return ToneTable(target.frequencies, np.abs(true), np.angle(true))
+    time = np.asarray(time, dtype=float)
+    samples = target.wrench(time)
+    spectrum = np.fft.rfft(samples, axis=0)
+    f = np.fft.rfftfreq(time.size, time[1] - time[0])
+    true = np.linalg.solve(response_at(f), spectrum[:, :, None])[:, :, 0]
+    return SampledTarget(time, np.fft.irfft(true, n=time.size, axis=0))

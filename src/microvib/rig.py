@@ -159,6 +159,43 @@ class VirtualRig:
         box = np.cos(np.pi * f * d) * np.exp(-1j * np.pi * f * d)
         return box[:, None] * self._chains(sample_rate)[0].sensor_response(f)
 
+    def measuring_response(self, frequencies, sample_rate: float) -> np.ndarray:
+        """Complex response (f, 6, 6) from the continuous wrench on the mount to the measured wrench, noise aside.
+
+        ``W diag(a) C diag(1 + e) diag(r) P`` times the front end's trapezoid and the latency's
+        ``exp(-i 2 pi f L)``: the plate's channels ``P`` (identity for the ideal transducer), each channel's
+        sensor resonance ``r``, sensitivity ``e`` and cross talk ``C``, the anti-alias filter ``a`` and the
+        plate's formulae ``W`` back to the wrench (:mod:`microvib.measurement`, steps 1-6).
+        """
+        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        analog, digital = self._chains(sample_rate)
+        k = self.channels
+        P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T      # (k, 6)
+        W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T      # (6, k)
+        gains = analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]                     # C diag(1 + e)
+        front = self.front_end_response(f, sample_rate)                                         # (f, k): box r a
+        sensor = MeasurementChain(k, analog.sample_rate, natural_frequency=analog.natural_frequency,
+                                  damping_ratio=analog.damping_ratio).sensor_response(f)       # r alone
+        filt = front / sensor                                                                   # box a
+        delay = np.exp(-2j * np.pi * f * digital.latency_samples / sample_rate)
+        chain = np.einsum("ik,fk,kj,fj,jl->fil", W, filt, gains, sensor, P)
+        return chain * delay[:, None, None]
+
+    def response(self, frequencies, sample_rate: float) -> np.ndarray:
+        """Small-motion response (f, 6, 6) from the drive to the measured wrench at ``sample_rate``.
+
+        The DAC's hold ``sinc(f/fs) exp(-i pi f/fs)``, the legs' gains, the
+        machine's :func:`~microvib.small_motion.drive_response` and
+        :meth:`measuring_response`: what an identification of this rig
+        estimates, to the small-motion approximation and below the Nyquist frequency.
+        """
+        from .small_motion import drive_response
+        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        hold = np.sinc(f / sample_rate) * np.exp(-1j * np.pi * f / sample_rate)
+        gain = np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
+        G = drive_response(self.machine, f) * (gain[None, None, :] * hold[:, None, None])
+        return self.measuring_response(f, sample_rate) @ G
+
     def _drive_limit(self):
         """Where the drive saturates: ``max_force`` [N] for force drives; for commands [V], the amplifier's
         output limit (``max_voltage`` or ``max_current``) over its gain."""
