@@ -46,11 +46,14 @@ from scipy.optimize import least_squares
 from .errors import MicrovibError
 from .errors import ModelError
 from .model import Simulator
+from .modes import normal_modes
 
 #: Fitted parameters stay within this many prior standard deviations of the design.
 BOUND = 4.0
 #: The standard error's floor, relative to the largest entry of the row (model and estimator bias).
 MODEL_FLOOR = 2e-3
+#: Without a band, lines below this many times the design's highest suspension mode are left out.
+MODE_MARGIN = 2.0
 #: Lines whose smallest multiple coherence is below this are left out of the fit.
 MIN_COHERENCE = 0.5
 
@@ -237,7 +240,8 @@ def calibrate(design_rig, frf, *, sample_rate: float, band: tuple[float, float] 
     sample_rate : float
         The drive's and measurement's sample rate [Hz].
     band : (float, float), optional
-        Lines fitted [Hz]; every line with coherence at least :data:`MIN_COHERENCE` when omitted.
+        Lines fitted [Hz]; when omitted, every line above :data:`MODE_MARGIN` times the design's highest
+        suspension mode. Only lines with coherence at least :data:`MIN_COHERENCE` are fitted.
     priors : dict, optional
         Prior spreads by tolerance key (:data:`DEFAULT_PRIORS`).
     progress : callable, optional
@@ -249,8 +253,10 @@ def calibrate(design_rig, frf, *, sample_rate: float, band: tuple[float, float] 
     coherence = np.asarray(arrays["coherence"])
     se = np.asarray(arrays["standard_error"])
     keep = np.all(np.isfinite(H), axis=(1, 2)) & (np.min(coherence, axis=1) >= MIN_COHERENCE) & (f > 0)
-    if band is not None:
-        keep &= (f >= band[0]) & (f <= band[1])
+    if band is None:            # near the lightly damped suspension modes a block's leakage biases H1: above them
+        highest = float(np.max(normal_modes(design_rig.machine).frequencies_hz))
+        band = (MODE_MARGIN * highest, np.inf)
+    keep &= (f >= band[0]) & (f <= band[1])
     if np.count_nonzero(keep) < 3:
         raise MicrovibError("the identified response has fewer than 3 coherent lines in the band: identify over a "
                             "longer, stronger excitation")

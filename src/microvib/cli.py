@@ -560,17 +560,12 @@ def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Th
     import numpy as np
 
     from .config import load_model
-    from .files import atomic_output, check_outputs, drive_columns, read_sidecar, read_wrench
-    from .files.series import SeriesReader
+    from .files import atomic_output, check_outputs, read_played, read_sidecar
     from .identification import estimate_frf
 
     check_outputs({"--drive": drive, "--measured": measured}, {"--out": out})
     model = load_model(config).simulator
-    blocks = list(SeriesReader(drive, drive_columns(model)).blocks())
-    time, u = np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
-    measured_time, y = read_wrench(measured)
-    if measured_time.shape != time.shape or not np.allclose(measured_time, time, rtol=0, atol=1e-9):
-        raise MicrovibError(f"{measured}: its samples are not at the drive's times ({drive})")
+    time, u, y = read_played(drive, measured, model)
     ramp = read_sidecar(drive).get("ramp_s") or 0.0
     result = estimate_frf(time, u, y, resolution=resolution, window=(time[0] + ramp, time[-1] - ramp))
     with atomic_output(out, "wb") as fh:
@@ -578,6 +573,85 @@ def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Th
     band = result.coherence.min(axis=1) > 0.9
     typer.echo(f"wrote {out}: {result.frequency_hz.size} lines at {result.resolution_hz:g} Hz from {result.blocks} "
                f"blocks; coherence above 0.9 on {int(band.sum())} lines")
+
+
+@app.command()
+@user_errors
+def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The excitation drive played."),
+              measured: Path = typer.Option(..., "--measured", dir_okay=False,
+                                            help="The wrench it gave (time,Fx..Mz)."),
+              out: Path = typer.Option(..., "--out", dir_okay=False, help="Calibrated model file to write (TOML)."),
+              config: Optional[Path] = ConfigOption,
+              measurement: Optional[Path] = typer.Option(
+                  None, "--measurement", dir_okay=False,
+                  help="A file whose [measurement] table declares the chain (transducer, filters, latency), where "
+                       "--config has none; its sensitivities and cross talk are left for the fit to find."),
+              tolerances: Optional[Path] = typer.Option(
+                  None, "--tolerances", dir_okay=False,
+                  help="The machine's tolerances ([tolerances], as for rig draw): each parameter's prior spread; "
+                       "the example's when omitted."),
+              resolution: float = typer.Option(5.0, "--resolution", help="Frequency resolution of the FRF [Hz]."),
+              band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines fitted LO HI [Hz]; "
+                                                                 "every coherent line when omitted.")):
+    """Fit the design's parameters to what the machine measured; write the calibrated model.
+
+    Identifies the response from the excitation (H1) and fits the joints, each
+    leg's force gain (force constant with [actuators]), masses, centroid,
+    inertias, stiffness, damping and, with a declared chain, its channels'
+    sensitivities and sensor resonance, within 4 prior spreads of the design.
+    Prints each parameter's change and uncertainty, the fit's misfit and the
+    combinations the data cannot tell apart; the sidecar records them. The
+    calibrated file keeps the design's drive kind and is a valid model and rig file.
+    """
+    import numpy as np
+
+    from .calibration import DEFAULT_PRIORS, calibrate as fit
+    from .config import declared_chain, load_model, load_rig, model_file_text, read_tolerances, rig_from_table
+    from .files import check_outputs, read_played, read_sidecar, sidecar, write_text
+    from .identification import estimate_frf
+
+    check_outputs({"--drive": drive, "--measured": measured, "--config": config, "--measurement": measurement,
+                   "--tolerances": tolerances}, {"--out": out, "the sidecar of --out": sidecar(out)})
+    loaded = load_model(config)
+    table = loaded.values.get("measurement")
+    if table is None and measurement is not None:
+        table = declared_chain(load_model(measurement).values.get("measurement", {}))
+    design_rig = rig_from_table(loaded.simulator, table or {})
+    priors = dict(DEFAULT_PRIORS) if tolerances is None else {**DEFAULT_PRIORS, **read_tolerances(tolerances)[0]}
+    time, u, y = read_played(drive, measured, loaded.simulator)
+    ramp = read_sidecar(drive).get("ramp_s") or 0.0
+    fs = 1.0 / (time[1] - time[0])
+    frf = estimate_frf(time, u, y, resolution=resolution, window=(time[0] + ramp, time[-1] - ramp))
+    from tqdm import tqdm
+    with tqdm(desc="fitting", unit=" model evaluations", disable=None, leave=False) as bar:
+        result = fit(design_rig, frf, sample_rate=fs, band=band, priors=priors,
+                     progress=lambda n: bar.update(n - bar.n))
+    chain = None
+    if table:
+        chain = dict(table)
+        rig = result.rig
+        if np.any(np.asarray(rig.sensitivity_error) != 0):
+            chain["sensitivity"] = np.broadcast_to(rig.sensitivity_error, (rig.channels,)).tolist()
+        if rig.natural_frequency is not None:
+            chain["natural_frequency"] = float(np.mean(rig.natural_frequency))
+            chain["damping_ratio"] = float(np.mean(rig.damping_ratio))
+    text = model_file_text(result.model, f"{loaded.source} calibrated by microvib calibrate\nfrom {drive} and "
+                                         f"{measured}: misfit {result.misfit_design_pct:.3g} % -> "
+                                         f"{result.misfit_pct:.3g} %", chain)
+    write_text(out, text)
+    _write_sidecar(out, {"kind": "microvib calibration", "design": loaded.source, "design_sha256": loaded.sha256,
+                         "drive": str(drive.resolve()), "measured": str(measured.resolve()),
+                         "resolution_hz": resolution, **result.summary()})
+    typer.echo(result.table())
+    typer.echo(f"\nmisfit of the response over {result.lines} lines ({result.band_hz[0]:g}-{result.band_hz[1]:g} "
+               f"Hz): design {result.misfit_design_pct:.3g} %, calibrated {result.misfit_pct:.3g} % "
+               f"(reduced chi-square {result.reduced_chi_square:.3g})")
+    if result.indistinguishable:
+        typer.echo(f"{len(result.indistinguishable)} combinations the data cannot tell apart (kept near the design); "
+                   "the largest components of the five weakest:")
+        for info, combo in result.indistinguishable[:5]:
+            typer.echo(f"  information {info:.2g}: " + " ".join(f"{c:+.2f} {n}" for n, c in combo))
+    typer.echo(f"wrote {out}")
 
 
 @app.command()
@@ -603,9 +677,7 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     import numpy as np
 
     from .config import load_model
-    from .files import (check_outputs, compared_target, drive_columns, read_sidecar, read_wrench, sidecar,
-                        write_columns)
-    from .files.series import SeriesReader
+    from .files import check_outputs, compared_target, drive_columns, read_played, read_sidecar, sidecar, write_columns
     from .iteration import frf_tone_response, model_tone_response, tone_correction
     from .planning.limits import check_drive_limits
     from .targets import ToneTable
@@ -622,11 +694,7 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
         tgt = wheel_tone_table(tgt)
     if not isinstance(tgt, ToneTable):
         raise MicrovibError("iterate corrects tone targets (tone tables, constant-speed wheels) for now")
-    blocks = list(SeriesReader(drive, drive_columns(model)).blocks())
-    time, d = np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
-    measured_time, y = read_wrench(measured)
-    if measured_time.shape != time.shape or not np.allclose(measured_time, time, rtol=0, atol=1e-9):
-        raise MicrovibError(f"{measured}: its samples are not at the drive's times ({drive})")
+    time, d, y = read_played(drive, measured, model)
     ramp = drive_meta.get("ramp_s")
     if ramp is None:
         raise MicrovibError(f"no ramp known for {drive}: its sidecar must record ramp_s")

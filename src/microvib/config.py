@@ -570,17 +570,10 @@ TOLERANCE_KEYS = {
 }
 
 
-def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
-    """A rig file (TOML text) for a machine drawn at random from ``design`` and a tolerance file.
-
-    The tolerance file has a ``[tolerances]`` table (:data:`TOLERANCE_KEYS`) and
-    optionally a ``[measurement]`` table, copied into the rig with the drawn
-    sensitivities. The design's legs share one mass and stiffness, so the
-    drawn values are common to the six legs (their mean); the joint offsets,
-    force gains and sensitivities are drawn one by one.
-    """
-    source = str(tolerances_path)
-    _, values = _read_toml(tolerances_path, "tolerance")
+def read_tolerances(path) -> tuple[dict, dict]:
+    """A tolerance file's ``[tolerances]`` as numbers (:data:`TOLERANCE_KEYS`), and the whole parsed file."""
+    source = str(path)
+    _, values = _read_toml(path, "tolerance")
     try:
         for section in values:
             if section not in ("tolerances", "measurement"):
@@ -593,6 +586,26 @@ def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
                 raise ModelError(f"tolerances.{key}", f"must be >= 0 (and below 0.5 if relative), got {value!r}")
     except ModelError as exc:
         raise exc.with_source(source) from None
+    return t, values
+
+
+def declared_chain(table: dict) -> dict:
+    """What an acquisition declares of its chain: a ``[measurement]`` table without the channels' sensitivity
+    errors and cross talk (a calibration's to find, not to be told)."""
+    return {k: v for k, v in table.items() if k not in ("sensitivity", "cross_talk")}
+
+
+def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
+    """A rig file (TOML text) for a machine drawn at random from ``design`` and a tolerance file.
+
+    The tolerance file has a ``[tolerances]`` table (:data:`TOLERANCE_KEYS`) and
+    optionally a ``[measurement]`` table, copied into the rig with the drawn
+    sensitivities. The design's legs share one mass and stiffness, so the
+    drawn values are common to the six legs (their mean); the joint offsets,
+    force gains and sensitivities are drawn one by one.
+    """
+    source = str(tolerances_path)
+    t, values = read_tolerances(tolerances_path)
     sim = design.simulator
     rng = np.random.default_rng(seed)
 
@@ -660,12 +673,12 @@ def model_file_text(sim: Simulator, comment: str, measurement: dict | None = Non
     lines = [f"# {line}" for line in comment.splitlines()]
     lines += ["[geometry]", f"base_joints = {fmt(sim.base_joints.tolist())}",
               f"platform_joints = {fmt((sim.platform_joints + sim.platform_origin).tolist())}",
-              f"mount_offset = {sim.mount_offset!r}", "", "[platform]", f"mass = {sim.platform_mass!r}",
+              f"mount_offset = {fmt(sim.mount_offset)}", "", "[platform]", f"mass = {fmt(sim.platform_mass)}",
               f"com = {fmt(sim.platform_com.tolist())}", f"inertia = {fmt(sim.platform_inertia.tolist())}", "",
               "[legs]"]
-    lines += [f"{key} = {getattr(sim, key)!r}" for key in ("upper_mass", "upper_com", "upper_inertia", "lower_mass",
-                                                           "lower_com", "lower_inertia", "stiffness", "damping")]
-    lines += [f"{key} = {getattr(sim, key)!r}" for key in ("max_force", "max_stroke") if getattr(sim, key) is not None]
+    lines += [f"{key} = {fmt(getattr(sim, key))}" for key in ("upper_mass", "upper_com", "upper_inertia", "lower_mass",
+                                                              "lower_com", "lower_inertia", "stiffness", "damping")]
+    lines += [f"{key} = {fmt(getattr(sim, key))}" for key in ("max_force", "max_stroke") if getattr(sim, key) is not None]
     if np.any(sim.force_gain != 1.0):
         lines += ["", "[drive]", f"force_gain = {fmt(sim.force_gain.tolist())}"]
     coils = sim.actuators

@@ -325,6 +325,20 @@ def read_wrench(path):
     return read_time_series(path, CHANNELS)
 
 
+def read_played(drive, measured, model):
+    """A drive file in ``model``'s units and the wrench measured while it played: ``(time, drive, measured)``.
+
+    Raises :class:`~microvib.errors.InputFileError` naming ``measured`` when its samples are not at the drive's times.
+    """
+    blocks = list(SeriesReader(drive, drive_columns(model)).blocks())
+    time, u = np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
+    measured_time, y = read_wrench(measured)
+    if measured_time.shape != time.shape or not np.allclose(measured_time, time, rtol=0, atol=1e-9):
+        raise InputFileError(str(measured), f"its samples are not at the drive's times ({drive}: {time.size} "
+                                            f"samples, this file {measured_time.size})")
+    return time, u, y
+
+
 def write_drive_stream(path, stream, monitor=None) -> None:
     """Write a streamed plan's leg-force commands (forces over the model's ``force_gain``) to ``path`` chunk by
     chunk, atomically (CSV or ``.npy``).
