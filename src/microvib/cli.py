@@ -656,6 +656,75 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
 
 @app.command()
 @user_errors
+def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folder for every drive, measurement, "
+                                      "the FRF, the calibrated model, summary.json and report.html (new or empty)."),
+             rig: Optional[Path] = typer.Option(None, "--rig", dir_okay=False,
+                                                help="Rig file to play on; the example rig when neither --rig nor "
+                                                     "--player is given."),
+             player: Optional[str] = typer.Option(None, "--player", help="Your acquisition instead: a command with "
+                                                  "{drive} and {measured} in it (run without a shell)."),
+             config: Optional[Path] = ConfigOption,
+             target: Optional[Path] = TargetOption,
+             measurement: Optional[Path] = typer.Option(
+                 None, "--measurement", dir_okay=False,
+                 help="A file whose [measurement] table declares the chain, where --config has none (with --rig: "
+                      "the rig file's own declaration, less its sensitivities and cross talk)."),
+             iterations: int = typer.Option(5, "--iterations", help="Plays of the target's drive, at most."),
+             tolerance: float = typer.Option(0.1, "--tolerance", help="Error to reach [%]: each tone's amplitude "
+                                             "(and phase, in degrees), or each channel's RMS for a time series."),
+             sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="Drive and acquisition rate [Hz]."),
+             duration: float = typer.Option(0.6, "--duration", help="Drive length for tones and constant-speed "
+                                            "wheels [s] (a run-up or a series takes its own)."),
+             excitation_duration: float = typer.Option(4.0, "--excitation-duration", help="[s]"),
+             level: float = typer.Option(0.05, "--level", help="Excitation RMS per leg [N]."),
+             gain: float = typer.Option(1.0, "--gain", help="B, the correction's gain (0 < B <= 1.5).")):
+    """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
+
+    Stops at the tolerance, after --iterations plays, or when a step's error
+    grows (diverges) or shrinks by less than 10 % (stalls at the noise
+    floor), and says which; never plays a drive beyond a limit. Writes every
+    drive and measurement, frf.npz, calibrated.toml, summary.json (plays,
+    final_drive, final_measured) and report.html into --out.
+    """
+    from importlib import resources
+
+    from .campaign import CampaignSettings, RigPlayer, run_campaign
+    from .config import declared_chain, load_model, load_rig
+    from .players import CommandPlayer
+
+    if rig is not None and player is not None:
+        raise MicrovibError("give --rig or --player, not both")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise MicrovibError(f"--out {out}: must be a new or empty folder (a campaign's files are not overwritten)")
+    if not (iterations >= 1):
+        raise MicrovibError(f"--iterations must be at least 1, got {iterations}")
+    if not (tolerance > 0):
+        raise MicrovibError(f"--tolerance must be positive, got {tolerance!r}")
+    design = load_model(config)
+    chain = None
+    if measurement is not None:
+        chain = declared_chain(load_model(measurement).values.get("measurement", {}))
+    if player is not None:
+        play = CommandPlayer(player)
+    else:
+        rig_path = rig if rig is not None else resources.files("microvib.data").joinpath("example_rig.toml")
+        loaded_rig = load_rig(rig_path)
+        play = RigPlayer(loaded_rig.rig)
+        if chain is None:
+            chain = declared_chain(loaded_rig.model.values.get("measurement", {}))
+        typer.echo(f"playing on the rig {rig_path}", err=True)
+    tgt = _load_target(target, design.simulator)
+    settings = CampaignSettings(sample_rate=sample_rate, excitation_duration=excitation_duration,
+                                excitation_level=level, duration=duration, iterations=iterations,
+                                tolerance_pct=tolerance, tolerance_deg=tolerance, gain=gain,
+                                excitation_band=(10.0, min(1000.0, 0.2 * sample_rate)))
+    summary = run_campaign(out, design, play, tgt, chain_table=chain, settings=settings,
+                           progress=lambda m: typer.echo(m, err=True))
+    typer.echo(f"{summary['stopped']}; best drive {out / str(summary['final_drive'])}")
+
+
+@app.command()
+@user_errors
 def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The drive played, D_k."),
             measured: Path = typer.Option(..., "--measured", dir_okay=False, help="What it gave, M_k (time,Fx..Mz)."),
             out: Path = typer.Option(..., "--out", dir_okay=False, help="The corrected drive D_k+1 to write."),
@@ -667,20 +736,29 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
             config: Optional[Path] = ConfigOption,
             gain: float = typer.Option(1.0, "--gain", help="B, the step's gain (0 < B <= 1.5)."),
             rcond: float = typer.Option(1e-3, "--rcond", help="Singular values of H below this fraction of the "
-                                                              "largest are left out of its inverse.")):
-    """One drive correction, d_k+1 = d_k + B H^+ (r - y_k), tone by tone (tone targets).
+                                                              "largest are left out of its inverse."),
+            band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines corrected LO HI [Hz] "
+                                                               "(time series); the response's range when omitted.")):
+    """One drive correction, d_k+1 = d_k + B H^+ (r - y_k), tone by tone or line by line.
 
-    Prints the error before the step (per tone and channel) and records it in
-    the new drive's sidecar; refuses a step whose error grew since the last
-    one (the loop diverges) and any drive beyond the limits.
+    Tone targets (tone tables, constant-speed wheels) are corrected tone by
+    tone; time series and wheel run-ups line by line of the record's Fourier
+    transform. Prints the error before the step (per tone and channel; or
+    each channel's RMS error and TRAC, with the error spectrum in the
+    sidecar) and records it in the new drive's sidecar; refuses a step whose
+    error grew since the last one (the loop diverges, or stalls at the noise
+    floor) and any drive beyond the limits. Without --frf the response is the
+    model's, through the measuring chain its file declares.
     """
     import numpy as np
 
     from .config import load_model
     from .files import check_outputs, compared_target, drive_columns, read_played, read_sidecar, sidecar, write_columns
-    from .iteration import frf_tone_response, model_tone_response, tone_correction
+    from .config import rig_from_table
+    from .iteration import frf_tone_response, series_correction, tone_correction
     from .planning.limits import check_drive_limits
-    from .targets import ToneTable
+    from .planning.request import raised_cosine_envelope
+    from .targets import CHANNELS, ToneTable
     from .wheel import WheelModel, wheel_tone_table
 
     check_outputs(_drive_inputs(drive, config) | {"--measured": measured, "--frf": frf_file, "--target": target},
@@ -690,10 +768,8 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     drive_meta = read_sidecar(drive)
     target_path = compared_target(drive, target, drive_meta)
     tgt = _load_target(target_path, model)
-    if isinstance(tgt, WheelModel):
-        tgt = wheel_tone_table(tgt)
-    if not isinstance(tgt, ToneTable):
-        raise MicrovibError("iterate corrects tone targets (tone tables, constant-speed wheels) for now")
+    if isinstance(tgt, WheelModel) and tgt.speed.duration <= 0:
+        tgt = wheel_tone_table(tgt)             # a constant-speed wheel: its tones
     time, d, y = read_played(drive, measured, model)
     ramp = drive_meta.get("ramp_s")
     if ramp is None:
@@ -701,29 +777,60 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     fs = 1.0 / (time[1] - time[0])
     if frf_file is not None:
         with np.load(frf_file) as data:
-            response = frf_tone_response({k: data[k] for k in ("frequency_hz", "H")}, tgt.frequencies)
-    else:
-        response = model_tone_response(model, tgt.frequencies, fs)
-    step = tone_correction(tgt, time, d, y, response, ramp=ramp, gain=gain, rcond=rcond)
-    previous = (drive_meta.get("iteration") or {}).get("max_error_pct_before")
-    if previous is not None and step.max_error_pct > previous:
-        if step.max_error_pct <= 1.5 * previous:
-            raise MicrovibError(f"the loop stalls: the error went from {previous:.4g} % to {step.max_error_pct:.4g} %"
-                                ", the floor of the measurement's noise; a longer drive averages it down")
-        raise MicrovibError(f"the loop diverges: the error grew from {previous:.4g} % to {step.max_error_pct:.4g} %"
-                            " since the last step; lower --gain or identify the machine again")
+            frf_data = {k: data[k] for k in ("frequency_hz", "H")}
+        lines = np.nonzero(np.all(np.isfinite(frf_data["H"]), axis=(1, 2)))[0]
+        frf_data = {k: v[lines] for k, v in frf_data.items()}
+
+        def response_at(f):
+            return frf_tone_response(frf_data, f)
+        known = (float(frf_data["frequency_hz"][0]), float(frf_data["frequency_hz"][-1]))
+    else:                   # the model's, through its declared measuring chain (a calibrated model has one)
+        rig = rig_from_table(model, loaded.values.get("measurement", {}))
+
+        def response_at(f):
+            return rig.response(f, fs)
+        known = (0.0, 0.45 * fs)
+    previous_meta = drive_meta.get("iteration") or {}
+    previous = previous_meta.get("max_error_pct_before")
+    if isinstance(tgt, ToneTable):
+        step = tone_correction(tgt, time, d, y, response_at(tgt.frequencies), ramp=ramp, gain=gain, rcond=rcond)
+        error, record = step.max_error_pct, {
+            "max_error_pct_before": step.max_error_pct, "noise_floor_pct": step.noise_floor_pct,
+            "error_pct_before": np.where(np.isfinite(step.error_pct), step.error_pct, -1).tolist()}
+        floor = step.noise_floor_pct
+        report = f"error before the step: {error:.4g} % (largest over tones and channels; the noise is " \
+                 f"{floor:.2g} % on the weakest tone)"
+    else:                   # a time series or a run-up: line by line over the whole record
+        envelope = raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None]
+        reference = tgt.wrench(time) * envelope
+        lo, hi = band if band is not None else (max(known[0], 1.0 / (time[-1] - time[0])), min(known[1], 0.45 * fs))
+        step = series_correction(time, d, y, reference, response_at, band=(lo, hi), gain=gain, rcond=rcond)
+        f, spectrum = step.error_spectrum
+        keep = np.nonzero((f >= lo) & (f <= hi))[0]
+        keep = keep[:: max(1, keep.size // 400)]
+        error, floor = step.max_rms_error_pct, 0.0
+        record = {"max_error_pct_before": error, "rms_error_pct_before": step.rms_error_pct.tolist(),
+                  "trac_before": step.trac.tolist(), "band_hz": [lo, hi],
+                  "error_spectrum": {"frequency_hz": f[keep].tolist(), "amplitude": spectrum[keep].tolist()}}
+        report = ("error before the step: RMS " + ", ".join(f"{c} {e:.3g} %" for c, e in zip(CHANNELS,
+                                                                                           step.rms_error_pct))
+                  + "; TRAC " + ", ".join(f"{t:.6f}" for t in step.trac))
+    if previous is not None and error > previous:
+        if error <= 4 * max(floor, 1e-300) or error <= 1.5 * previous:
+            raise MicrovibError(f"the loop stalls: the error went from {previous:.4g} % to {error:.4g} %, the floor "
+                                "of the measurement's noise; a longer drive averages it down")
+        raise MicrovibError(f"the loop diverges: the error grew from {previous:.4g} % to {error:.4g} % since the last "
+                            "step; lower --gain or identify the machine again")
     check_drive_limits(model, time, step.drive)
     write_columns(out, drive_columns(model), time, step.drive)
     kept = {k: v for k, v in drive_meta.items() if k not in ("legs", "diagnostics")}     # stale for the new drive
     meta = {**kept, "method": "iterated", "drive": str(drive.resolve()), "measured": str(measured.resolve()),
             "peak": np.max(np.abs(step.drive), axis=0).tolist(),
-            "iteration": {"gain": gain, "rcond": rcond, "response": str(frf_file) if frf_file else "model",
-                          "max_error_pct_before": step.max_error_pct,
-                          "error_pct_before": np.where(np.isfinite(step.error_pct), step.error_pct, -1).tolist(),
+            "iteration": {"gain": gain, "rcond": rcond, "response": str(frf_file) if frf_file else "model", **record,
                           "dropped_singular_values": step.dropped_singular_values,
-                          "step": int((drive_meta.get("iteration") or {}).get("step", 0)) + 1}}
+                          "step": int(previous_meta.get("step", 0)) + 1}}
     _write_sidecar(out, meta)
-    typer.echo(f"error before the step: {step.max_error_pct:.4g} % (largest over tones and channels); wrote {out}")
+    typer.echo(f"{report}; wrote {out}")
 
 
 @app.command()

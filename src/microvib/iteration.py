@@ -24,17 +24,6 @@ from .spectrum import extract_tones
 from .targets import SampledTarget, ToneTable
 
 
-def model_tone_response(model, frequencies, sample_rate: float) -> np.ndarray:
-    """Drive to wrench at ``frequencies`` (k, 6, 6) from a model: the small-motion response times the DAC's hold.
-
-    What a model does not know of the rig (its filters and latency) is left for the iteration to take out.
-    """
-    from .small_motion import drive_response
-    f = np.atleast_1d(np.asarray(frequencies, dtype=float))
-    G = drive_response(model, f)
-    return G * (np.sinc(f / sample_rate) * np.exp(-1j * np.pi * f / sample_rate))[:, None, None]
-
-
 def frf_tone_response(frf: dict, frequencies) -> np.ndarray:
     """An identified ``FRF.npz``'s ``H`` at ``frequencies`` (k, 6, 6), interpolated linearly between its lines."""
     f, H = np.asarray(frf["frequency_hz"]), np.asarray(frf["H"])
@@ -57,6 +46,7 @@ class Correction:
     error_pct: np.ndarray           #: (tones, 6) |r - y| / |r| per tone and channel before the step, NaN where r = 0
     max_error_pct: float            #: the largest vector error over tones and channels with a target [%]
     dropped_singular_values: int    #: how many the regularised inverse left out, over all tones
+    noise_floor_pct: float = 0.0    #: the measurement's noise on the worst-measured tone, one sigma over |r| [%]
 
 
 def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp: float, gain: float = 1.0,
@@ -83,10 +73,11 @@ def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp:
     time = np.asarray(time, dtype=float)
     window = (time[0] + ramp, time[-1] - ramp)
     r = target.amplitudes * np.exp(1j * target.phases)                                # (tones, 6)
-    y = extract_tones(time, measured, target.frequencies, window)
+    y, sigma = extract_tones(time, measured, target.frequencies, window, return_noise=True)
     error = r - y
     with np.errstate(divide="ignore", invalid="ignore"):
         error_pct = np.where(np.abs(r) > 0, 100 * np.abs(error) / np.abs(r), np.nan)
+        floor = np.where(np.abs(r) > 0, 100 * sigma[None, :] / np.abs(r), np.nan)
     dropped, delta = 0, np.zeros_like(error)
     for k in range(target.frequencies.size):
         U, s, Vh = np.linalg.svd(response[k])
@@ -98,8 +89,9 @@ def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp:
     step = envelope * np.imag(np.exp(1j * omega[None, :, None] * time[:, None, None])
                               * (gain * delta)[None]).sum(axis=1)
     finite = error_pct[np.isfinite(error_pct)]
+    floor = floor[np.isfinite(floor)]
     return Correction(np.asarray(drive, dtype=float) + step, error_pct, float(finite.max()) if finite.size else 0.0,
-                      dropped)
+                      dropped, float(floor.max()) if floor.size else 0.0)
 
 
 def through_inverse(target, time, response_at) -> object:
@@ -123,3 +115,79 @@ def through_inverse(target, time, response_at) -> object:
     f = np.fft.rfftfreq(time.size, time[1] - time[0])
     true = np.linalg.solve(response_at(f), spectrum[:, :, None])[:, :, 0]
     return SampledTarget(time, np.fft.irfft(true, n=time.size, axis=0))
+
+
+@dataclass(frozen=True)
+class SeriesCorrection:
+    """One iteration step on a time-series target (a record, a wheel run-up)."""
+
+    drive: np.ndarray               #: (n, 6) the corrected drive
+    rms_error_pct: np.ndarray       #: (6,) RMS of r - y over the RMS of r per channel, in the band, before the step
+    trac: np.ndarray                #: (6,) time response assurance criterion (r.y)^2 / (r.r y.y) per channel, in the band
+    error_spectrum: tuple           #: (frequencies (f,), |R - Y| amplitude spectrum (f, 6)) before the step
+    dropped_singular_values: int
+
+    @property
+    def max_rms_error_pct(self) -> float:
+        finite = self.rms_error_pct[np.isfinite(self.rms_error_pct)]
+        return float(finite.max()) if finite.size else 0.0
+
+
+def series_errors(reference, measured) -> tuple[np.ndarray, np.ndarray]:
+    """``(rms_error_pct (6,), trac (6,))`` of ``measured`` against ``reference`` (n, 6), channel by channel.
+
+    TRAC, the time response assurance criterion, is ``(r . y)^2 / ((r . r)(y . y))``: 1 for a measurement of
+    the reference's shape, whatever its scale; the RMS error carries the scale.
+    """
+    r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
+    rr, yy, ry = np.sum(r * r, axis=0), np.sum(y * y, axis=0), np.sum(r * y, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rms = np.where(rr > 0, 100 * np.sqrt(np.sum((r - y) ** 2, axis=0) / rr), np.nan)
+        trac = np.where((rr > 0) & (yy > 0), ry**2 / (rr * yy), np.nan)
+    return rms, trac
+
+
+def band_limited(signal, sample_rate: float, band: tuple[float, float]) -> np.ndarray:
+    """``signal`` (n, c) with its discrete Fourier transform's lines outside ``band`` [Hz] set to zero.
+
+    Errors of a time series are measured in the band it is controlled in, as time waveform replication does:
+    outside it the measurement holds the noise of the whole acquisition band, which no drive can correct.
+    """
+    x = np.asarray(signal, dtype=float)
+    f = np.fft.rfftfreq(x.shape[0], 1.0 / sample_rate)
+    X = np.fft.rfft(x, axis=0)
+    X[(f < band[0]) | (f > band[1])] = 0.0
+    return np.fft.irfft(X, n=x.shape[0], axis=0)
+
+
+def series_correction(time, drive, measured, reference, response_at, *, band: tuple[float, float],
+                      gain: float = 1.0, rcond: float = 1e-3) -> SeriesCorrection:
+    """The corrected drive for a time-series target, line by line of the record's discrete Fourier transform.
+
+    ``E(f) = R(f) - Y(f)`` over the whole record, ``D_k+1(f) = D_k(f) + B H^+(f) E(f)`` for lines in
+    ``band`` (the band the response is known in, the target's content), nothing outside it. The record
+    should start and end at rest (ramped), as planned drives do, so that the transform's circularity does not
+    matter. ``response_at(frequencies) -> (f, 6, 6)`` is drive to measured wrench.
+    """
+    if not 0 < gain <= 1.5:
+        raise RequestError("gain", f"must lie in (0, 1.5], got {gain!r}")
+    time = np.asarray(time, dtype=float)
+    d, y, r = (np.asarray(a, dtype=float) for a in (drive, measured, reference))
+    fs = 1.0 / (time[1] - time[0])
+    rms, trac = series_errors(band_limited(r, fs, band), band_limited(y, fs, band))
+    n = time.size
+    f = np.fft.rfftfreq(n, time[1] - time[0])
+    E = np.fft.rfft(r - y, axis=0)
+    lines = np.nonzero((f >= band[0]) & (f <= band[1]) & (f > 0))[0]
+    delta = np.zeros_like(E)
+    dropped = 0
+    H = response_at(f[lines])
+    U, sv, Vh = np.linalg.svd(H)
+    keep = sv >= rcond * sv[:, :1]
+    dropped = int(np.count_nonzero(~keep))
+    inverse_s = np.where(keep, 1.0 / np.where(keep, sv, 1.0), 0.0)
+    projected = np.einsum("fji,fj->fi", U.conj(), E[lines]) * inverse_s
+    delta[lines] = np.einsum("fji,fj->fi", Vh.conj(), projected)
+    step = np.fft.irfft(gain * delta, n=n, axis=0)
+    spectrum = (f, 2 * np.abs(E) / n)
+    return SeriesCorrection(d + step, rms, trac, spectrum, dropped)

@@ -174,3 +174,31 @@ def plate_layout_figure(plate) -> Figure:
     ax.axis("off")
     fig.tight_layout()
     return fig
+
+
+def convergence_figure(errors, tolerance: float, ylabel: str) -> Figure:
+    """An iteration's error per play (log scale) against its tolerance."""
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
+    plays = np.arange(1, len(errors) + 1)
+    ax.semilogy(plays, errors, "o-", label="measured")
+    ax.axhline(tolerance, color="C3", ls="--", label=f"tolerance {tolerance:g}")
+    ax.set_xlabel("play"), ax.set_ylabel(ylabel)
+    ax.set_xticks(plays)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def frf_comparison_figure(frequencies, measured, models: dict, leg: int = 0) -> Figure:
+    """``|H|`` from one leg's drive to each wrench channel: measured (identified) against models' responses."""
+    fig = Figure(figsize=(10, 7))
+    axes = fig.subplots(3, 2, sharex=True).T.ravel()
+    for c, ax in enumerate(axes):
+        ax.loglog(frequencies, np.abs(measured[:, c, leg]), "k.", ms=3, label="identified")
+        for k, (name, H) in enumerate(models.items()):
+            ax.loglog(frequencies, np.abs(H[:, c, leg]), color=f"C{k}", label=name)
+        ax.set_ylabel(f"|{CHANNELS[c]} / leg {leg + 1}|")
+        ax.grid(True, which="both", alpha=0.3)
+    return _finish_six(fig, axes, "frequency [Hz]", "lower right", f"response to leg {leg + 1}'s drive")

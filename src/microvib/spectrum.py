@@ -26,7 +26,7 @@ from .targets import CHANNELS, ToneTable
 POLY_DEGREE = 4
 
 
-def extract_tones(time, signal, frequencies, window=None) -> np.ndarray:
+def extract_tones(time, signal, frequencies, window=None, return_noise: bool = False) -> np.ndarray:
     """Phasors of known tones in ``signal``, shape (k, channels), complex.
 
     Parameters
@@ -38,6 +38,9 @@ def extract_tones(time, signal, frequencies, window=None) -> np.ndarray:
         [Hz]
     window : (float, float), optional
         Time span fitted [s]; all of ``time`` by default.
+    return_noise : bool
+        Also return each channel's amplitude uncertainty (channels,): the residual's RMS times
+        ``sqrt(2 / n)``, one standard deviation of a tone's amplitude fitted in white noise over ``n`` samples.
     """
     time = np.asarray(time, dtype=float)
     signal = np.asarray(signal, dtype=float)
@@ -54,6 +57,11 @@ def extract_tones(time, signal, frequencies, window=None) -> np.ndarray:
     design = np.concatenate([np.sin(arg), np.cos(arg), poly], axis=1)
     coef, *_ = np.linalg.lstsq(design, signal, rcond=None)
     k = freqs.size
+    if return_noise:
+        residual = signal - design @ coef
+        dof = max(time.size - design.shape[1], 1)
+        sigma = np.sqrt(np.sum(residual**2, axis=0) / dof)
+        return coef[:k] + 1j * coef[k:2 * k], sigma * np.sqrt(2.0 / time.size)
     return coef[:k] + 1j * coef[k:2 * k]
 
 

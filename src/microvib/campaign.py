@@ -1,0 +1,297 @@
+"""``microvib campaign``: the whole loop on a machine, every drive and measurement kept as files.
+
+Edge module. The steps, each the library call behind one file-based command:
+
+1. **excite** (:func:`~microvib.identification.random_excitation`): six
+   uncorrelated band-limited random drives, ramped, within the limits;
+2. **play** it (a :class:`~microvib.rig.Player`: the virtual rig, or the
+   user's acquisition command);
+3. **identify** the 6x6 response (H1, :func:`~microvib.identification.estimate_frf`);
+4. **calibrate** the design to it (:func:`~microvib.calibration.calibrate`);
+5. **plan** exactly on the calibrated model, for the wrench that the
+   calibrated measuring chain shows as the target
+   (:func:`~microvib.iteration.through_inverse`), the DAC's hold compensated;
+6. **play** and **iterate** (:func:`~microvib.iteration.tone_correction`,
+   :func:`~microvib.iteration.series_correction`) with the calibrated
+   model's response, until the tolerance is met or the plays run out. A step
+   whose error grew stops the loop (it diverges); one that gains less than
+   :data:`STALL_RATIO` stops it too (it stalls: the noise floor), and the
+   best drive so far is the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import html
+import time as _time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .calibration import DEFAULT_PRIORS, calibrate
+from .config import LoadedModel, model_file_text
+from .errors import LimitError, MicrovibError
+from .files import drive_columns, write_bytes, write_columns, write_json, write_text
+from .identification import estimate_frf, random_excitation
+from .iteration import band_limited, series_correction, series_errors, through_inverse, tone_correction
+from .planning import compensate_zero_order_hold, plan_exact
+from .planning.commands import force_commands
+from .planning.limits import check_drive_limits
+from .planning.request import raised_cosine_envelope
+from .spectrum import compare_tones
+from .targets import ToneTable
+
+#: A step that leaves more than this fraction of the error has stalled (the measurement's noise floor).
+STALL_RATIO = 0.9
+#: An error within this many standard deviations of the measurement's noise is at its floor.
+NOISE_FLOOR_FACTOR = 4.0
+
+
+@dataclass(frozen=True)
+class CampaignSettings:
+    """What the loop asks of the hardware: rates, durations, levels, and when to stop."""
+
+    sample_rate: float = 20_000.0            #: drive and acquisition rate [Hz]
+    excitation_duration: float = 4.0         #: [s], ramps included
+    excitation_band: tuple = (10.0, 1000.0)  #: [Hz]
+    excitation_level: float = 0.05           #: RMS per leg [N, or V with actuators]
+    excitation_ramp: float = 0.2             #: [s]
+    resolution: float = 5.0                  #: of the identified response [Hz]
+    duration: float = 0.6                    #: of the target's drive [s], ramps included (tones)
+    ramp: float = 0.1                        #: [s]
+    iterations: int = 5                      #: plays of the target's drive, at most
+    tolerance_pct: float = 0.1               #: amplitude (tones) or RMS (time series) error to reach [%]
+    tolerance_deg: float = 0.1               #: phase error to reach (tones) [deg]
+    gain: float = 1.0                        #: B of the correction
+
+
+class RigPlayer:
+    """The virtual rig as a :class:`~microvib.rig.Player` whose noise differs from play to play, as hardware's:
+    drawn from the rig's seed and the drive's bytes."""
+
+    def __init__(self, rig):
+        self.rig = rig
+
+    def play(self, time, drive):
+        digest = hashlib.sha256(np.ascontiguousarray(drive, dtype=float).tobytes()).hexdigest()
+        seed = int(hashlib.sha256(f"{self.rig.seed}:{digest}".encode()).hexdigest()[:15], 16)
+        return dataclasses.replace(self.rig, seed=seed).play(time, drive)
+
+
+def _tone_errors(target: ToneTable, time, measured, ramp) -> dict:
+    c = compare_tones(target, time, measured, ramp=ramp)
+    s = c.summary()
+    return {"max_difference_pct": s["max_difference_pct"], "max_phase_error_deg": s["max_phase_error_deg"],
+            "max_vector_error_pct": float(np.nanmax(c.vector_error_pct)), "max_leakage_pct": s["max_leakage_pct"]}
+
+
+def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: dict | None = None,
+                 settings: CampaignSettings = CampaignSettings(), priors: dict | None = None, progress=print) -> dict:
+    """Run the loop; write every drive and measurement, ``summary.json`` and ``report.html`` into ``out_dir``.
+
+    Parameters
+    ----------
+    design : LoadedModel
+        The design; its ``[measurement]`` table, or ``chain_table``, declares the measuring chain.
+    player : Player
+    target : ToneTable, SampledTarget or WheelModel
+        The wrench the measurement should show.
+    progress : callable
+        ``progress(message)`` at each step.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    s = settings
+    started = _time.perf_counter()
+    model = design.simulator
+    columns = drive_columns(model)
+    from .config import rig_from_table
+    table = design.values.get("measurement", chain_table or {})
+    design_rig = rig_from_table(model, table)
+    fs = s.sample_rate
+
+    # 1-3: excite, play, identify
+    progress(f"excite: {s.excitation_duration:g} s, {s.excitation_band[0]:g}-{s.excitation_band[1]:g} Hz, "
+             f"{s.excitation_level:g} rms per leg")
+    t_exc, u_exc = random_excitation(sample_rate=fs, duration=s.excitation_duration, band=s.excitation_band,
+                                     level=s.excitation_level, ramp=s.excitation_ramp, seed=0)
+    check_drive_limits(model, t_exc, u_exc)
+    write_columns(out / "excitation.csv", columns, t_exc, u_exc)
+    progress("play the excitation")
+    y_exc = player.play(t_exc, u_exc)
+    write_columns(out / "excitation_measured.csv", ("Fx", "Fy", "Fz", "Mx", "My", "Mz"), t_exc, y_exc)
+    window = (t_exc[0] + s.excitation_ramp, t_exc[-1] - s.excitation_ramp)
+    frf = estimate_frf(t_exc, u_exc, y_exc, resolution=s.resolution, window=window)
+    import io
+    buffer = io.BytesIO()
+    np.savez(buffer, **frf.as_arrays())
+    write_bytes(out / "frf.npz", buffer.getvalue())
+
+    # 4: calibrate
+    progress("calibrate the design to the identified response")
+    cal = calibrate(design_rig, frf, sample_rate=fs, priors={**DEFAULT_PRIORS, **(priors or {})})
+    progress(f"  misfit {cal.misfit_design_pct:.3g} % (design) -> {cal.misfit_pct:.3g} % (calibrated)")
+    chain = dict(table) if table else None
+    if chain is not None:
+        chain["sensitivity"] = np.broadcast_to(cal.rig.sensitivity_error, (cal.rig.channels,)).tolist()
+        if cal.rig.natural_frequency is not None:
+            chain["natural_frequency"] = float(np.mean(cal.rig.natural_frequency))
+            chain["damping_ratio"] = float(np.mean(cal.rig.damping_ratio))
+    write_text(out / "calibrated.toml", model_file_text(cal.model, f"{design.source} calibrated by microvib "
+                                                                   "campaign", chain))
+    write_json(out / "calibrated.json", cal.summary())
+
+    # 5: plan on the calibrated model for what the calibrated chain shows as the target
+    tones = isinstance(target, ToneTable)
+    if tones:
+        duration = s.duration
+    elif hasattr(target, "speed"):      # a wheel: its run-up, or the drive's duration at constant speed
+        duration = float(target.speed.duration) or s.duration
+    else:
+        duration = float(np.ptp(target.time))
+    time = np.arange(int(round(duration * fs)) + 1) / fs
+    true_target = through_inverse(target, time, lambda f: cal.rig.measuring_response(f, fs))
+    progress(f"plan exactly on the calibrated model: {duration:g} s at {fs:g} Hz")
+    plan = plan_exact(cal.model, true_target, sample_rate=fs, duration=duration, ramp=s.ramp)
+    time = plan.time
+    drive = force_commands(cal.model, compensate_zero_order_hold(plan.leg_forces, fs))
+    if model.actuators is not None:
+        raise MicrovibError("campaign drives machines driven by leg forces for now (a design with [actuators] "
+                            "needs the amplifier commands of a held drive)")
+    # what the plan makes the measurement show: the target under the plan's ramps; errors over the steady part
+    reference = None if tones else target.wrench(time) * raised_cosine_envelope(time - time[0], time[-1] - time[0],
+                                                                                s.ramp)[:, None]
+    steady = (time >= time[0] + s.ramp) & (time <= time[-1] - s.ramp)
+    freqs = target.frequencies if tones else None
+    band = (s.excitation_band[0], min(s.excitation_band[1], 0.45 * fs))
+
+    def response_at(f):
+        return cal.rig.response(f, fs)
+
+    plays, stop, best = [], None, None
+    for k in range(1, s.iterations + 1):
+        try:
+            check_drive_limits(model, time, drive)
+        except LimitError as exc:
+            stop = f"the next drive would exceed a limit ({exc}); stopped before playing it"
+            break
+        name = f"drive_{k}.csv"
+        write_columns(out / name, columns, time, drive)
+        progress(f"play {k}")
+        measured = player.play(time, drive)
+        write_columns(out / f"measured_{k}.csv", ("Fx", "Fy", "Fz", "Mx", "My", "Mz"), time, measured)
+        entry = {"drive": name, "measured": f"measured_{k}.csv",
+                 "peak_drive": np.max(np.abs(drive), axis=0).tolist()}
+        if tones:
+            entry.update(_tone_errors(target, time, measured, s.ramp))
+            step = tone_correction(target, time, drive, measured, response_at(freqs), ramp=s.ramp, gain=s.gain)
+            entry["noise_floor_pct"] = step.noise_floor_pct
+            error, floor = entry["max_vector_error_pct"], step.noise_floor_pct
+            done = entry["max_difference_pct"] <= s.tolerance_pct and entry["max_phase_error_deg"] <= s.tolerance_deg
+            progress(f"  amplitude {entry['max_difference_pct']:.3g} %, phase {entry['max_phase_error_deg']:.3g} deg"
+                     f" (largest over tones and channels; noise {floor:.2g} % on the weakest tone)")
+        else:
+            rms, trac = series_errors(band_limited(reference, fs, band)[steady],
+                                      band_limited(measured, fs, band)[steady])
+            entry.update({"rms_error_pct": float(np.nanmax(rms)), "rms_error_pct_per_channel": rms.tolist(),
+                          "trac_min": float(np.nanmin(trac)), "trac_per_channel": trac.tolist()})
+            step = series_correction(time, drive, measured, reference, response_at, band=band, gain=s.gain)
+            error, floor = entry["rms_error_pct"], 0.0
+            done = error <= s.tolerance_pct
+            progress(f"  RMS error {error:.3g} %, TRAC {entry['trac_min']:.6f} (worst channel)")
+        plays.append(entry)
+        if best is None or error < best[0]:
+            best = (error, k)
+        if done:
+            stop = f"the tolerance is met after {k} plays"
+            break
+        if len(plays) > 1:
+            previous = plays[-2]["max_vector_error_pct" if tones else "rms_error_pct"]
+            if error > STALL_RATIO * previous and error <= NOISE_FLOOR_FACTOR * floor:
+                stop = (f"the loop stalls at the floor of the measurement's noise ({error:.3g} %, noise "
+                        f"{floor:.2g} % one sigma on the weakest tone); longer drives average it down")
+                break
+            if error > previous:
+                stop = f"the loop diverges: the error grew from {previous:.4g} % to {error:.4g} %"
+                break
+            if error > STALL_RATIO * previous:
+                stop = f"the loop stalls at {error:.4g} % (from {previous:.4g} %)"
+                break
+        if k == s.iterations:
+            stop = f"{k} plays done without meeting the tolerance"
+            break
+        drive = step.drive
+    summary = {
+        "kind": "microvib campaign", "design": design.source, "design_sha256": design.sha256,
+        "settings": dataclasses.asdict(s), "target_kind": "tones" if tones else "time series",
+        "excitation": "excitation.csv", "excitation_measured": "excitation_measured.csv", "frf": "frf.npz",
+        "calibrated_model": "calibrated.toml", "calibration": {k: v for k, v in cal.summary().items()
+                                                              if k != "indistinguishable"},
+        "indistinguishable_combinations": len(cal.indistinguishable),
+        "plays": plays, "stopped": stop,
+        "final_drive": plays[best[1] - 1]["drive"] if best else None,
+        "final_measured": plays[best[1] - 1]["measured"] if best else None,
+        "wall_s": _time.perf_counter() - started,
+    }
+    write_json(out / "summary.json", summary)
+    write_text(out / "report.html", _report(summary, cal, design_rig, frf, fs, model))
+    progress(f"{stop}; wrote {out / 'summary.json'} and {out / 'report.html'}")
+    return summary
+
+
+def _report(summary: dict, cal, design_rig, frf, fs: float, model) -> str:
+    """The campaign's HTML page: convergence, the response measured against the design and the calibrated
+    model, the parameters' changes, the final errors and the drives' peaks against the limits."""
+    from . import plots
+    from .report import _png, _table
+    import base64
+
+    def img(fig, alt):
+        data = base64.b64encode(_png(fig)).decode()
+        return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+
+    plays = summary["plays"]
+    tones = summary["target_kind"] == "tones"
+    key = "max_difference_pct" if tones else "rms_error_pct"
+    f = frf.frequency_hz
+    lines = (f >= 1.0) & np.all(np.isfinite(frf.H), axis=(1, 2))
+    figures = [img(plots.convergence_figure([p[key] for p in plays], summary["settings"]["tolerance_pct"],
+                                            "largest amplitude error [%]" if tones else "largest RMS error [%]"),
+                   "convergence"),
+               img(plots.frf_comparison_figure(f[lines], frf.H[lines], {
+                   "design": design_rig.response(f[lines], fs), "calibrated": cal.rig.response(f[lines], fs)}),
+                   "measured response against the design and the calibrated model")]
+    if tones:
+        rows = [[i + 1, p["max_difference_pct"], p["max_phase_error_deg"], p["max_vector_error_pct"],
+                 p["max_leakage_pct"]] for i, p in enumerate(plays)]
+        convergence = _table(["play", "amplitude error [%]", "phase error [deg]", "vector error [%]",
+                              "leakage [%]"], rows)
+    else:
+        rows = [[i + 1, p["rms_error_pct"], p["trac_min"]] + p["rms_error_pct_per_channel"] for i, p in enumerate(plays)]
+        convergence = _table(["play", "largest RMS error [%]", "smallest TRAC", "Fx", "Fy", "Fz", "Mx", "My", "Mz"],
+                             rows, fmt="{:.6g}")
+    params = _table(["parameter", "design", "fitted", "change", "uncertainty", "unit"],
+                    [[p.name, p.design, v, v - p.design, sd, p.unit] for p, v, sd in
+                     zip(cal.parameters, cal.fitted, cal.uncertainty)], fmt="{:.5g}")
+    limit = model.max_force
+    peaks = _table(["play"] + [f"leg {i + 1} peak" for i in range(6)] + ["limit"],
+                   [[i + 1] + p["peak_drive"] + [limit if limit is not None else "none"] for i, p in enumerate(plays)])
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>microvib campaign</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} table{{border-collapse:collapse;margin:1em 0}}
+td,th{{border:1px solid #bbb;padding:2px 6px;text-align:right}} img{{max-width:100%}}</style></head><body>
+<h1>microvib campaign</h1>
+<p>Design: {html.escape(summary['design'])}. {html.escape(str(summary['stopped']))}. Best drive:
+{html.escape(str(summary['final_drive']))} (measured: {html.escape(str(summary['final_measured']))}).
+Wall time {summary['wall_s']:.1f} s.</p>
+<h2>Convergence</h2>{figures[0]}{convergence}
+<h2>Identified response, design and calibrated model</h2>
+<p>Misfit over {cal.lines} lines ({cal.band_hz[0]:g}-{cal.band_hz[1]:g} Hz): design {cal.misfit_design_pct:.3g} %,
+calibrated {cal.misfit_pct:.3g} % (reduced chi-square {cal.reduced_chi_square:.3g}).
+{len(cal.indistinguishable)} combinations of parameters the data cannot tell apart stay near the design.</p>
+{figures[1]}
+<h2>Parameters</h2>{params}
+<h2>Drive peaks against the limit</h2>{peaks}
+</body></html>
+"""
