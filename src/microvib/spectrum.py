@@ -89,10 +89,15 @@ class ToneComparison:
 
     @property
     def leakage_pct(self) -> np.ndarray:
-        """Achieved amplitude where the target is zero, in % of the largest target at that frequency."""
-        largest = np.max(np.abs(self.target), axis=1, keepdims=True)
+        """Achieved amplitude where the target is zero, in % of the largest target of the same kind at that
+        frequency: a force channel's against the largest force, a moment channel's against the largest moment
+        (N against N, N m against N m). NaN where the target is not zero or no channel of that kind has one."""
+        ta = np.abs(self.target)
+        largest = np.empty_like(ta)
+        largest[:, :3] = ta[:, :3].max(axis=1, keepdims=True)
+        largest[:, 3:] = ta[:, 3:].max(axis=1, keepdims=True)
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(np.abs(self.target) == 0, 100 * np.abs(self.achieved) / largest, np.nan)
+            return np.where((ta == 0) & (largest > 0), 100 * np.abs(self.achieved) / largest, np.nan)
 
     @property
     def vector_error_pct(self) -> np.ndarray:

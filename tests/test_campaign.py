@@ -1,0 +1,97 @@
+"""The closed loop (microvib campaign; microvib.iteration.series_correction): convergence, the noise floor, files."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from microvib.cli import app
+from microvib.iteration import band_limited, series_correction
+from microvib.rig import VirtualRig
+from microvib.spectrum import compare_tones
+from microvib.targets import ToneTable
+
+FS = 5_000.0
+
+
+def test_series_correction_converges_geometrically_on_a_linear_rig(paper_model):
+    """A band-limited random record on a rig whose legs give 1 +- 3 % of the command, corrected with the design's
+    response: the error shrinks by about the gains' mismatch each step."""
+    gains = np.array([1.03, 0.97, 1.02, 0.98, 1.01, 0.99])
+    rig = VirtualRig(paper_model.replace(damping=20.0, force_gain=gains), anti_alias_hz=1500.0)
+    design = VirtualRig(paper_model.replace(damping=20.0), anti_alias_hz=1500.0)
+    rng = np.random.default_rng(5)
+    t = np.arange(int(2.0 * FS)) / FS
+    band = (30.0, 300.0)
+    envelope = np.sin(np.pi * t / t[-1])[:, None] ** 2
+    reference = band_limited(rng.normal(size=(t.size, 6)), FS, band) * envelope
+    reference *= 0.2 / reference.std(axis=0)
+    drive = np.zeros((t.size, 6))
+    errors = []
+    for _ in range(4):
+        measured = rig.play(t, drive)
+        step = series_correction(t, drive, measured, reference, lambda f: design.response(f, FS), band=band)
+        errors.append(step.max_rms_error_pct)
+        drive = step.drive
+    rates = np.array(errors[2:]) / np.array(errors[1:-1])
+    assert errors[0] == pytest.approx(100, rel=1e-6)             # nothing played yet
+    assert np.all(rates < 0.1), f"errors {errors}"                   # |1 - g| <= 3 %, plus the model's own
+    assert step.trac.min() > 0.9999
+
+
+def test_a_noisy_rig_converges_to_its_noise_floor_not_below(paper_model):
+    """Tones on a noisy rig: the error falls to a few standard deviations of the measurement's noise and stays."""
+    from microvib.iteration import tone_correction
+    rig = VirtualRig(paper_model.replace(damping=20.0), anti_alias_hz=1500.0, noise_density=1e-3, seed=3)
+    model = VirtualRig(paper_model.replace(damping=20.0), anti_alias_hz=1500.0)
+    target = ToneTable(np.array([60.0, 180.0]), np.array([[0.2, 0.1, 0.5, 0.02, 0.02, 0.01]] * 2),
+                       np.zeros((2, 6)))
+    t = np.arange(int(1.0 * FS) + 1) / FS
+    drive = np.zeros((t.size, 6))
+    errors, floors = [], []
+    for k in range(5):
+        import dataclasses
+        measured = dataclasses.replace(rig, seed=k).play(t, drive)     # each play its own noise
+        step = tone_correction(target, t, drive, measured, model.response(target.frequencies, FS), ramp=0.1)
+        errors.append(step.max_error_pct)
+        floors.append(step.noise_floor_pct)
+        drive = step.drive
+    floor = np.mean(floors[2:])
+    assert floor > 0.05                                        # the rig is noisy enough to have a floor
+    assert errors[-1] < 6 * floor and errors[-2] < 6 * floor   # down to the floor...
+    assert min(errors[2:]) > 0.3 * floor                       # ...not below it (the worst of 12 channels)
+
+
+@pytest.mark.slow
+def test_campaign_on_the_example_rig_writes_its_files_and_stops_with_a_reason(tmp_path):
+    out = tmp_path / "run"
+    r = CliRunner().invoke(app, ["campaign", "--out", str(out), "--iterations", "3"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    plays = summary["plays"]
+    assert 1 <= len(plays) <= 3 and summary["stopped"]
+    for p in plays:
+        assert (out / p["drive"]).is_file() and (out / p["measured"]).is_file()
+    assert (out / summary["final_drive"]).is_file() and (out / summary["final_measured"]).is_file()
+    assert plays[0]["max_difference_pct"] < 2.0                      # the calibrated model's open loop
+    if len(plays) > 1:
+        assert plays[1]["max_difference_pct"] < plays[0]["max_difference_pct"]
+    html = (out / "report.html").read_text()
+    assert "Convergence" in html and "data:image/png;base64" in html
+    assert (out / "calibrated.toml").is_file() and (out / "frf.npz").is_file()
+    # an existing campaign folder is never overwritten
+    again = CliRunner().invoke(app, ["campaign", "--out", str(out)])
+    assert again.exit_code != 0 and "new or empty folder" in again.output
+
+
+def test_leakage_is_relative_to_the_largest_target_of_the_same_kind():
+    """A moment channel's leakage is divided by the largest moment, not by a force."""
+    target = ToneTable(np.array([100.0]), np.array([[10.0, 0.0, 0.0, 0.1, 0.0, 0.0]]), np.zeros((1, 6)))
+    t = np.arange(2001) / 2000.0
+    achieved = target.wrench(t)
+    achieved[:, 4] += 0.001 * np.sin(2 * np.pi * 100 * t)        # 1 mN m on My
+    achieved[:, 1] += 0.01 * np.sin(2 * np.pi * 100 * t)         # 10 mN on Fy
+    leak = compare_tones(target, t, achieved, ramp=0.0).leakage_pct[0]
+    assert leak[4] == pytest.approx(1.0, rel=1e-6)               # of 0.1 N m
+    assert leak[1] == pytest.approx(0.1, rel=1e-6)               # of 10 N
