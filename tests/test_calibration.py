@@ -28,11 +28,6 @@ def _planted(design):
     return VirtualRig(machine, anti_alias_hz=2000.0, noise_density=3e-5, latency=2e-4, seed=4)
 
 
-def _design_of(cal):
-    """The design machine, from the calibration's record of each parameter's design value."""
-    return load_model().simulator
-
-
 @pytest.fixture(scope="module")
 def fitted(paper_model):
     truth = _planted(paper_model)
@@ -52,7 +47,7 @@ def test_calibrate_recovers_planted_force_gains_within_their_uncertainty(fitted)
     assert cal.misfit_pct < 0.5 * cal.misfit_design_pct
 
 
-def test_calibrate_recovers_planted_joint_offsets_within_their_uncertainty(fitted):
+def test_calibrate_recovers_planted_joint_offsets_within_their_uncertainty(fitted, paper_model):
     truth, cal = fitted
     m = truth.machine
     joints = np.concatenate([m.base_joints, m.platform_joints + m.platform_origin]).ravel()
@@ -63,7 +58,7 @@ def test_calibrate_recovers_planted_joint_offsets_within_their_uncertainty(fitte
     # lines are found.
     def lines(model):
         return leg_jacobian(model, np.zeros(6))[0]
-    off = np.linalg.norm(lines(_design_of(cal)) - lines(m))
+    off = np.linalg.norm(lines(paper_model) - lines(m))
     # measured: the fitted lines are 0.52 of the design's distance from the machine's (a fit that left the
     # joints at the design would give 1)
     assert np.linalg.norm(lines(cal.model) - lines(m)) < 0.7 * off

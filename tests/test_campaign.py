@@ -1,5 +1,6 @@
 """The closed loop (microvib campaign; microvib.iteration.series_correction): convergence, the noise floor, files."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.iteration import band_limited, series_correction
+from microvib.iteration import band_limited, series_correction, tone_correction
 from microvib.rig import VirtualRig
 from microvib.spectrum import compare_tones
 from microvib.targets import ToneTable
@@ -42,7 +43,6 @@ def test_series_correction_converges_geometrically_on_a_linear_rig(paper_model):
 
 def test_a_noisy_rig_converges_to_its_noise_floor_not_below(paper_model):
     """Tones on a noisy rig: the error falls to a few standard deviations of the measurement's noise and stays."""
-    from microvib.iteration import tone_correction
     rig = VirtualRig(paper_model.replace(damping=20.0), anti_alias_hz=1500.0, noise_density=1e-3, seed=3)
     model = VirtualRig(paper_model.replace(damping=20.0), anti_alias_hz=1500.0)
     target = ToneTable(np.array([60.0, 180.0]), np.array([[0.2, 0.1, 0.5, 0.02, 0.02, 0.01]] * 2),
@@ -51,7 +51,6 @@ def test_a_noisy_rig_converges_to_its_noise_floor_not_below(paper_model):
     drive = np.zeros((t.size, 6))
     errors, floors = [], []
     for k in range(5):
-        import dataclasses
         measured = dataclasses.replace(rig, seed=k).play(t, drive)     # each play its own noise
         step = tone_correction(target, t, drive, measured, model.response(target.frequencies, FS), ramp=0.1)
         errors.append(step.max_error_pct)

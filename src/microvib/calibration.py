@@ -123,6 +123,17 @@ class Calibration:
             rows.append(f"{p.name:<28}{p.design:>14.6g}{value:>14.6g}{value - p.design:>12.3g}{sd:>11.2g}  {p.unit}")
         return "\n".join(rows)
 
+    def measurement_table(self, declared: dict) -> dict:
+        """The declared ``[measurement]`` table with the fitted sensitivities and resonance in it (a calibrated
+        rig file's)."""
+        table, rig = dict(declared), self.rig
+        if any(p.name.startswith("measurement.sensitivity") for p in self.parameters):
+            table["sensitivity"] = np.broadcast_to(rig.sensitivity_error, (rig.channels,)).tolist()
+        if rig.natural_frequency is not None:
+            table["natural_frequency"] = float(np.mean(rig.natural_frequency))
+            table["damping_ratio"] = float(np.mean(rig.damping_ratio))
+        return table
+
     def summary(self) -> dict:
         """The result as JSON-ready values (a calibrated model's sidecar)."""
         return {"parameters": [{"name": p.name, "unit": p.unit, "design": p.design, "fitted": float(v),
@@ -141,7 +152,6 @@ class _Parametrisation:
     def __init__(self, design_rig, priors: dict):
         self.design = design_rig
         sim = design_rig.machine
-        self.joints_b = np.concatenate([sim.base_joints, sim.platform_joints + sim.platform_origin])   # (12, 3)
         self.principal, self.axes = np.linalg.eigh(sim.platform_inertia)
         params = []
         tol = {**DEFAULT_PRIORS, **priors}
@@ -194,7 +204,7 @@ class _Parametrisation:
 
     def rig(self, z):
         p = self.values(z)
-        sim, n = self.design.machine, 0
+        sim = self.design.machine
         joints = p[:36].reshape(12, 3)
         base, top = joints[:6], joints[6:]
         origin = top.mean(axis=0)

@@ -21,6 +21,7 @@ Edge module. The steps, each the library call behind one file-based command:
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import hashlib
 import html
@@ -30,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibration import DEFAULT_PRIORS, calibrate
-from .config import LoadedModel, model_file_text
+from .calibration import calibrate
+from .config import LoadedModel, model_file_text, rig_from_table
 from .errors import LimitError, MicrovibError
-from .files import drive_columns, write_bytes, write_columns, write_json, write_text
+from .files import atomic_output, drive_columns, write_columns, write_json, write_text
 from .identification import estimate_frf, random_excitation
 from .iteration import band_limited, series_correction, series_errors, through_inverse, tone_correction
 from .planning import compensate_zero_order_hold, plan_exact
@@ -101,13 +102,15 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     progress : callable
         ``progress(message)`` at each step.
     """
+    model = design.simulator
+    if model.actuators is not None:
+        raise MicrovibError("campaign drives machines driven by leg forces for now (a design with [actuators] "
+                            "needs the amplifier commands of a held drive)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     s = settings
     started = _time.perf_counter()
-    model = design.simulator
     columns = drive_columns(model)
-    from .config import rig_from_table
     table = design.values.get("measurement", chain_table or {})
     design_rig = rig_from_table(model, table)
     fs = s.sample_rate
@@ -124,24 +127,18 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     write_columns(out / "excitation_measured.csv", ("Fx", "Fy", "Fz", "Mx", "My", "Mz"), t_exc, y_exc)
     window = (t_exc[0] + s.excitation_ramp, t_exc[-1] - s.excitation_ramp)
     frf = estimate_frf(t_exc, u_exc, y_exc, resolution=s.resolution, window=window)
-    import io
-    buffer = io.BytesIO()
-    np.savez(buffer, **frf.as_arrays())
-    write_bytes(out / "frf.npz", buffer.getvalue())
+    with atomic_output(out / "frf.npz", "wb") as fh:
+        np.savez(fh, **frf.as_arrays())
 
     # 4: calibrate
     progress("calibrate the design to the identified response")
-    cal = calibrate(design_rig, frf, sample_rate=fs, priors={**DEFAULT_PRIORS, **(priors or {})})
+    cal = calibrate(design_rig, frf, sample_rate=fs, priors=priors)
     progress(f"  misfit {cal.misfit_design_pct:.3g} % (design) -> {cal.misfit_pct:.3g} % (calibrated)")
-    chain = dict(table) if table else None
-    if chain is not None:
-        chain["sensitivity"] = np.broadcast_to(cal.rig.sensitivity_error, (cal.rig.channels,)).tolist()
-        if cal.rig.natural_frequency is not None:
-            chain["natural_frequency"] = float(np.mean(cal.rig.natural_frequency))
-            chain["damping_ratio"] = float(np.mean(cal.rig.damping_ratio))
+    chain = cal.measurement_table(table) if table else None
     write_text(out / "calibrated.toml", model_file_text(cal.model, f"{design.source} calibrated by microvib "
                                                                    "campaign", chain))
-    write_json(out / "calibrated.json", cal.summary())
+    calibration = cal.summary()
+    write_json(out / "calibrated.json", calibration)
 
     # 5: plan on the calibrated model for what the calibrated chain shows as the target
     tones = isinstance(target, ToneTable)
@@ -157,18 +154,15 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     plan = plan_exact(cal.model, true_target, sample_rate=fs, duration=duration, ramp=s.ramp)
     time = plan.time
     drive = force_commands(cal.model, compensate_zero_order_hold(plan.leg_forces, fs))
-    if model.actuators is not None:
-        raise MicrovibError("campaign drives machines driven by leg forces for now (a design with [actuators] "
-                            "needs the amplifier commands of a held drive)")
     # what the plan makes the measurement show: the target under the plan's ramps; errors over the steady part
     reference = None if tones else target.wrench(time) * raised_cosine_envelope(time - time[0], time[-1] - time[0],
                                                                                 s.ramp)[:, None]
     steady = (time >= time[0] + s.ramp) & (time <= time[-1] - s.ramp)
-    freqs = target.frequencies if tones else None
     band = (s.excitation_band[0], min(s.excitation_band[1], 0.45 * fs))
 
     def response_at(f):
         return cal.rig.response(f, fs)
+    tone_response = response_at(target.frequencies) if tones else None
 
     plays, stop, best = [], None, None
     for k in range(1, s.iterations + 1):
@@ -186,7 +180,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
                  "peak_drive": np.max(np.abs(drive), axis=0).tolist()}
         if tones:
             entry.update(_tone_errors(target, time, measured, s.ramp))
-            step = tone_correction(target, time, drive, measured, response_at(freqs), ramp=s.ramp, gain=s.gain)
+            step = tone_correction(target, time, drive, measured, tone_response, ramp=s.ramp, gain=s.gain)
             entry["noise_floor_pct"] = step.noise_floor_pct
             error, floor = entry["max_vector_error_pct"], step.noise_floor_pct
             done = entry["max_difference_pct"] <= s.tolerance_pct and entry["max_phase_error_deg"] <= s.tolerance_deg
@@ -227,7 +221,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         "kind": "microvib campaign", "design": design.source, "design_sha256": design.sha256,
         "settings": dataclasses.asdict(s), "target_kind": "tones" if tones else "time series",
         "excitation": "excitation.csv", "excitation_measured": "excitation_measured.csv", "frf": "frf.npz",
-        "calibrated_model": "calibrated.toml", "calibration": {k: v for k, v in cal.summary().items()
+        "calibrated_model": "calibrated.toml", "calibration": {k: v for k, v in calibration.items()
                                                               if k != "indistinguishable"},
         "indistinguishable_combinations": len(cal.indistinguishable),
         "plays": plays, "stopped": stop,
@@ -246,7 +240,6 @@ def _report(summary: dict, cal, design_rig, frf, fs: float, model) -> str:
     model, the parameters' changes, the final errors and the drives' peaks against the limits."""
     from . import plots
     from .report import _png, _table
-    import base64
 
     def img(fig, alt):
         data = base64.b64encode(_png(fig)).decode()

@@ -543,6 +543,16 @@ def excite(out: Path = typer.Option(..., "--out", dir_okay=False,
     typer.echo(f"wrote {out}: {time.size} samples, band {band[0]:g}-{band[1]:g} Hz, {level:g} rms per leg")
 
 
+def _identified(drive: Path, measured: Path, model, resolution: float):
+    """``(time, FrequencyResponse)``: H1 of a played drive and its measurement, the sidecar's ramps left out."""
+    from .files import read_played, read_sidecar
+    from .identification import estimate_frf
+
+    time, u, y = read_played(drive, measured, model)
+    ramp = read_sidecar(drive).get("ramp_s") or 0.0
+    return time, estimate_frf(time, u, y, resolution=resolution, window=(time[0] + ramp, time[-1] - ramp))
+
+
 @app.command()
 @user_errors
 def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The excitation drive played."),
@@ -560,14 +570,10 @@ def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Th
     import numpy as np
 
     from .config import load_model
-    from .files import atomic_output, check_outputs, read_played, read_sidecar
-    from .identification import estimate_frf
+    from .files import atomic_output, check_outputs
 
     check_outputs({"--drive": drive, "--measured": measured}, {"--out": out})
-    model = load_model(config).simulator
-    time, u, y = read_played(drive, measured, model)
-    ramp = read_sidecar(drive).get("ramp_s") or 0.0
-    result = estimate_frf(time, u, y, resolution=resolution, window=(time[0] + ramp, time[-1] - ramp))
+    _, result = _identified(drive, measured, load_model(config).simulator, resolution)
     with atomic_output(out, "wb") as fh:
         np.savez(fh, **result.as_arrays())
     band = result.coherence.min(axis=1) > 0.9
@@ -592,7 +598,8 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
                        "the example's when omitted."),
               resolution: float = typer.Option(5.0, "--resolution", help="Frequency resolution of the FRF [Hz]."),
               band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines fitted LO HI [Hz]; "
-                                                                 "every coherent line when omitted.")):
+                                                                 "when omitted, every line above twice the design's "
+                                                                 "highest suspension mode (coherent lines only).")):
     """Fit the design's parameters to what the machine measured; write the calibrated model.
 
     Identifies the response from the excitation (H1) and fits the joints, each
@@ -603,12 +610,9 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     combinations the data cannot tell apart; the sidecar records them. The
     calibrated file keeps the design's drive kind and is a valid model and rig file.
     """
-    import numpy as np
-
-    from .calibration import DEFAULT_PRIORS, calibrate as fit
-    from .config import declared_chain, load_model, load_rig, model_file_text, read_tolerances, rig_from_table
-    from .files import check_outputs, read_played, read_sidecar, sidecar, write_text
-    from .identification import estimate_frf
+    from .calibration import calibrate as fit
+    from .config import declared_chain, load_model, model_file_text, read_tolerances, rig_from_table
+    from .files import check_outputs, sidecar, write_text
 
     check_outputs({"--drive": drive, "--measured": measured, "--config": config, "--measurement": measurement,
                    "--tolerances": tolerances}, {"--out": out, "the sidecar of --out": sidecar(out)})
@@ -617,24 +621,14 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     if table is None and measurement is not None:
         table = declared_chain(load_model(measurement).values.get("measurement", {}))
     design_rig = rig_from_table(loaded.simulator, table or {})
-    priors = dict(DEFAULT_PRIORS) if tolerances is None else {**DEFAULT_PRIORS, **read_tolerances(tolerances)[0]}
-    time, u, y = read_played(drive, measured, loaded.simulator)
-    ramp = read_sidecar(drive).get("ramp_s") or 0.0
+    priors = {} if tolerances is None else read_tolerances(tolerances)[0]     # the rest: calibration's defaults
+    time, frf = _identified(drive, measured, loaded.simulator, resolution)
     fs = 1.0 / (time[1] - time[0])
-    frf = estimate_frf(time, u, y, resolution=resolution, window=(time[0] + ramp, time[-1] - ramp))
     from tqdm import tqdm
     with tqdm(desc="fitting", unit=" model evaluations", disable=None, leave=False) as bar:
         result = fit(design_rig, frf, sample_rate=fs, band=band, priors=priors,
                      progress=lambda n: bar.update(n - bar.n))
-    chain = None
-    if table:
-        chain = dict(table)
-        rig = result.rig
-        if np.any(np.asarray(rig.sensitivity_error) != 0):
-            chain["sensitivity"] = np.broadcast_to(rig.sensitivity_error, (rig.channels,)).tolist()
-        if rig.natural_frequency is not None:
-            chain["natural_frequency"] = float(np.mean(rig.natural_frequency))
-            chain["damping_ratio"] = float(np.mean(rig.damping_ratio))
+    chain = result.measurement_table(table) if table else None
     text = model_file_text(result.model, f"{loaded.source} calibrated by microvib calibrate\nfrom {drive} and "
                                          f"{measured}: misfit {result.misfit_design_pct:.3g} % -> "
                                          f"{result.misfit_pct:.3g} %", chain)
@@ -752,9 +746,8 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     """
     import numpy as np
 
-    from .config import load_model
+    from .config import load_model, rig_from_table
     from .files import check_outputs, compared_target, drive_columns, read_played, read_sidecar, sidecar, write_columns
-    from .config import rig_from_table
     from .iteration import frf_tone_response, series_correction, tone_correction
     from .planning.limits import check_drive_limits
     from .planning.request import raised_cosine_envelope

@@ -121,6 +121,11 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     ModelError
         Naming the file and the offending key.
     """
+    return _load_model_and_rig(path)[0]
+
+
+def _load_model_and_rig(path):
+    """The model of a file and, for its ``[measurement]`` table (checked here), its rig (None without one)."""
     if path is None:
         source, text = "built-in default model", default_model_text()
     else:
@@ -132,11 +137,10 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
         raise ModelError("", f"not valid TOML: {exc}", source) from None
     try:
         simulator = simulator_from_dict({k: v for k, v in values.items() if k != "measurement"})
-        if "measurement" in values:      # how the machine is measured (a rig file): checked, used by load_rig
-            rig_from_table(simulator, values["measurement"])
+        rig = rig_from_table(simulator, values["measurement"]) if "measurement" in values else None
     except ModelError as exc:
         raise exc.with_source(source) from None
-    return LoadedModel(simulator, source, text, values)
+    return LoadedModel(simulator, source, text, values), rig
 
 
 def _read_toml_text(path, what: str) -> str:
@@ -496,11 +500,9 @@ def load_rig(path) -> LoadedRig:
     Without ``[measurement]`` the rig measures ideally (the wrench itself, no
     noise, no delay). Errors name the file and the key.
     """
-    loaded = load_model(path)
-    try:
-        rig = rig_from_table(loaded.simulator, loaded.values.get("measurement", {}))
-    except ModelError as exc:
-        raise exc.with_source(loaded.source) from None
+    loaded, rig = _load_model_and_rig(path)
+    if rig is None:                      # no [measurement]: the ideal transducer
+        rig = rig_from_table(loaded.simulator, {})
     return LoadedRig(loaded, rig)
 
 

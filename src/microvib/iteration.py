@@ -180,7 +180,6 @@ def series_correction(time, drive, measured, reference, response_at, *, band: tu
     E = np.fft.rfft(r - y, axis=0)
     lines = np.nonzero((f >= band[0]) & (f <= band[1]) & (f > 0))[0]
     delta = np.zeros_like(E)
-    dropped = 0
     H = response_at(f[lines])
     U, sv, Vh = np.linalg.svd(H)
     keep = sv >= rcond * sv[:, :1]

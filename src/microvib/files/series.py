@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError, OutputError
+from ..planning.commands import force_commands
 from ..targets import CHANNELS
 from .output import atomic_output
 from ..textfile import csv_header, text_lines
@@ -351,4 +352,4 @@ def write_drive_stream(path, stream, monitor=None) -> None:
         for chunk in stream:
             if monitor is not None:
                 monitor.update(chunk.trajectory)
-            writer.write(chunk.trajectory.time, chunk.trajectory.leg_forces / stream.model.force_gain)
+            writer.write(chunk.trajectory.time, force_commands(stream.model, chunk.trajectory.leg_forces))
