@@ -675,8 +675,10 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
 
     Stops at the tolerance, after --iterations plays, or when a step's error
-    grows (diverges) or shrinks by less than 10 % (stalls at the noise
-    floor), and says which; never plays a drive beyond a limit. Writes every
+    grows or shrinks by less than 10 %: within four standard deviations of
+    the measurement's noise it says the loop stalls at the noise floor,
+    otherwise that it diverges (grew) or stalls; it never plays a drive
+    beyond a limit and keeps the best drive. Writes every
     drive and measurement, frf.npz, calibrated.toml, summary.json (plays,
     final_drive, final_measured) and report.html into --out.
     """
