@@ -8,7 +8,8 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.iteration import band_limited, series_correction, tone_correction
+from microvib.iteration import series_correction, tone_correction
+from microvib.spectrum import band_limited
 from microvib.rig import VirtualRig
 from microvib.spectrum import compare_tones
 from microvib.targets import ToneTable

@@ -36,12 +36,12 @@ from .config import LoadedModel, model_file_text, rig_from_table
 from .errors import LimitError, MicrovibError
 from .files import atomic_output, drive_columns, write_columns, write_json, write_text
 from .identification import estimate_frf, random_excitation
-from .iteration import band_limited, series_correction, series_errors, through_inverse, tone_correction
+from .iteration import series_correction, through_inverse, tone_correction
 from .planning import compensate_zero_order_hold, plan_exact
 from .planning.commands import force_commands
 from .planning.limits import check_drive_limits
 from .planning.request import raised_cosine_envelope
-from .spectrum import compare_tones
+from .spectrum import band_limited, compare_tones, series_errors
 from .targets import ToneTable
 
 #: A step that leaves more than this fraction of the error has stalled (the measurement's noise floor).
@@ -239,10 +239,10 @@ def _report(summary: dict, cal, design_rig, frf, fs: float, model) -> str:
     """The campaign's HTML page: convergence, the response measured against the design and the calibrated
     model, the parameters' changes, the final errors and the drives' peaks against the limits."""
     from . import plots
-    from .report import _png, _table
+    from .report import _table
 
     def img(fig, alt):
-        data = base64.b64encode(_png(fig)).decode()
+        data = base64.b64encode(plots.png_bytes(fig)).decode()
         return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
 
     plays = summary["plays"]

@@ -323,14 +323,31 @@ def verify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Driv
 def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
                                         help="Wrench file: CSV (time,Fx..Mz) or .npy."),
             target: Optional[Path] = typer.Option(None, "--target", dir_okay=False,
-                                                  help="Tone table CSV or constant-speed wheel TOML; when omitted, "
-                                                       "the target recorded in WRENCH.json or its drive's sidecar "
-                                                       "(the paper's Table 4 if none is recorded)."),
+                                                  help="Tone table CSV, time series CSV or wheel TOML (constant "
+                                                       "speed or run-up); when omitted, the target recorded in "
+                                                       "WRENCH.json or its drive's sidecar (the paper's Table 4 "
+                                                       "if none is recorded)."),
             config: Optional[Path] = ConfigOption,
             ramp: Optional[float] = typer.Option(None, "--ramp", help="Ramp to exclude at each end [s]; read from "
                                                                       "the provenance when omitted."),
+            band: Optional[tuple[float, float]] = typer.Option(
+                None, "--band", help="Time series: the band LO HI [Hz] compared; when omitted, the band that holds "
+                                     "all but 1e-8 of the target's energy."),
+            speed_step: float = typer.Option(50.0, "--speed-step", help="Wheel run-ups: the speed step [rpm] of "
+                                                                        "the order tracking's blocks."),
+            plot: Optional[Path] = typer.Option(None, "--plot", dir_okay=False,
+                                                help="Time series: write a PNG of the error spectrum (and, for a "
+                                                     "run-up, of each harmonic's amplitude error against speed)."),
             as_json: bool = typer.Option(False, "--json", help="Print a JSON object instead of a table.")):
-    """Tone by tone: target against achieved amplitude, difference %, phase error, cross-axis leakage.
+    """Target against achieved: tone by tone, or channel by channel for time series and wheel run-ups.
+
+    Tones (tone tables, constant-speed wheels): amplitude, difference %,
+    phase error and cross-axis leakage (against the largest target of the
+    same kind), as the paper's Table 5. Time series and wheel run-ups: each
+    channel's RMS error and TRAC in the band, over the steady part, and the
+    error spectrum |target - measured|; for a run-up also order tracking:
+    each harmonic's amplitude and phase error against wheel speed, block by
+    block of --speed-step.
 
     Without --target the target is the one the wrench was planned for, from
     its provenance (WRENCH.json, else the drive's sidecar); a --target that
@@ -339,22 +356,23 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
     import math
 
     from .config import load_model
-    from .files import compared_target, read_wrench, wrench_provenance_chain
-    from .spectrum import compare_tones
-    from .targets import ToneTable
-    from .wheel import WheelModel, wheel_tone_table
+    from .files import check_outputs, compared_target, read_wrench, wrench_provenance_chain, write_bytes
+    from .order_tracking import compare_orders
+    from .planning.request import raised_cosine_envelope
+    from .spectrum import compare_series, compare_tones, content_band
+    from .targets import CHANNELS, ToneTable
+    from .wheel import RPM, WheelModel, wheel_tone_table
 
+    check_outputs({"--wrench": wrench, "--target": target, "--config": config}, {"--plot": plot})
     model = load_model(config).simulator
     meta = wrench_provenance_chain(wrench)
     target = compared_target(wrench, target, meta)
     tgt = _load_target(target, model)
-    if isinstance(tgt, WheelModel):
+    if isinstance(tgt, WheelModel) and (tgt.speed.duration <= 0 or tgt.speed.start == tgt.speed.end):
         try:
             tgt = wheel_tone_table(tgt)
         except ValueError as exc:
             raise MicrovibError(f"{target}: {exc}") from None
-    if not isinstance(tgt, ToneTable):
-        raise MicrovibError(f"{target}: compare needs a tone-table target (or a constant-speed wheel)")
     time, values = read_wrench(wrench)
     if ramp is None:
         ramp = meta.get("ramp_s")
@@ -365,17 +383,62 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
     if time[-1] - time[0] <= 2 * ramp:
         raise MicrovibError(f"{wrench}: {time[-1] - time[0]:g} s is not longer than the two ramps of {ramp:g} s")
     nyquist = 0.5 / (time[1] - time[0])
-    if tgt.max_frequency >= nyquist:
-        raise MicrovibError(f"{wrench}: the target's tone at {tgt.max_frequency:g} Hz is at or above the wrench's "
-                            f"Nyquist frequency {nyquist:g} Hz")
+    if isinstance(tgt, ToneTable):
+        if plot is not None:
+            raise MicrovibError("--plot draws time-series comparisons; a tone target has its table")
+        if tgt.max_frequency >= nyquist:
+            raise MicrovibError(f"{wrench}: the target's tone at {tgt.max_frequency:g} Hz is at or above the "
+                                f"wrench's Nyquist frequency {nyquist:g} Hz")
+        try:
+            result = compare_tones(tgt, time, values, ramp=ramp)
+        except ValueError as exc:
+            raise MicrovibError(f"{wrench}: {exc}") from None
+        typer.echo(json.dumps(result.summary(), indent=2) if as_json else result.table())
+        return
+    # a time series or a wheel run-up: the target as planned, under the drive's ramps
+    envelope = raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None]
+    reference = tgt.wrench(time) * envelope
+    fs = 2 * nyquist
     try:
-        result = compare_tones(tgt, time, values, ramp=ramp)
+        lo, hi = band if band is not None else content_band(reference, fs)
     except ValueError as exc:
-        raise MicrovibError(f"{wrench}: {exc}") from None
+        raise MicrovibError(f"{target}: {exc}") from None
+    if not (0 <= lo < hi <= nyquist):
+        raise MicrovibError(f"--band must be 0 <= LO < HI <= the wrench's Nyquist frequency {nyquist:g} Hz, "
+                            f"got {lo:g} {hi:g}")
+    series = compare_series(time, reference, values, band=(lo, hi), ramp=ramp)
+    orders = None
+    if isinstance(tgt, WheelModel):
+        if not (math.isfinite(speed_step) and speed_step > 0):
+            raise MicrovibError(f"--speed-step must be a speed step in rpm > 0, got {speed_step!r}")
+        steady = (time >= time[0] + ramp) & (time <= time[-1] - ramp)
+        numbers = sorted({float(h) for hm in tgt.channels.values() for h, c in zip(hm.orders, hm.coefficients)
+                          if c != 0})
+        if not numbers:
+            raise MicrovibError(f"{target}: the wheel has no harmonics with a non-zero coefficient")
+        t = time[steady]
+        orders = compare_orders(t, reference[steady], values[steady], tgt.speed.angle(t), tgt.speed.speed(t),
+                                numbers, speed_step=speed_step * RPM)
+    if plot is not None:
+        from .plots import order_tracking_figure, png_bytes, series_error_figure
+        images = [png_bytes(series_error_figure(series))]
+        if orders is not None:
+            images.append(png_bytes(order_tracking_figure(orders)))
+        write_bytes(plot, images[0])
+        if orders is not None:
+            orders_plot = plot.with_name(plot.stem + "_orders" + plot.suffix)
+            write_bytes(orders_plot, images[1])
     if as_json:
-        typer.echo(json.dumps(result.summary(), indent=2))
+        summary = series.summary()
+        if orders is not None:
+            summary["order_tracking"] = orders.summary(CHANNELS)
+        typer.echo(json.dumps(summary, indent=2))
     else:
-        typer.echo(result.table())
+        typer.echo(series.table())
+        if orders is not None:
+            typer.echo(orders.table(CHANNELS))
+    if plot is not None:
+        typer.echo(f"wrote {plot}" + (f" and {orders_plot}" if orders is not None else ""), err=True)
 
 
 @app.command()

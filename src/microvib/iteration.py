@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import RequestError
 from .planning.request import raised_cosine_envelope
-from .spectrum import extract_tones
+from .spectrum import band_limited, extract_tones, series_errors
 from .targets import SampledTarget, ToneTable
 
 
@@ -131,33 +131,6 @@ class SeriesCorrection:
     def max_rms_error_pct(self) -> float:
         finite = self.rms_error_pct[np.isfinite(self.rms_error_pct)]
         return float(finite.max()) if finite.size else 0.0
-
-
-def series_errors(reference, measured) -> tuple[np.ndarray, np.ndarray]:
-    """``(rms_error_pct (6,), trac (6,))`` of ``measured`` against ``reference`` (n, 6), channel by channel.
-
-    TRAC, the time response assurance criterion, is ``(r . y)^2 / ((r . r)(y . y))``: 1 for a measurement of
-    the reference's shape, whatever its scale; the RMS error carries the scale.
-    """
-    r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
-    rr, yy, ry = np.sum(r * r, axis=0), np.sum(y * y, axis=0), np.sum(r * y, axis=0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rms = np.where(rr > 0, 100 * np.sqrt(np.sum((r - y) ** 2, axis=0) / rr), np.nan)
-        trac = np.where((rr > 0) & (yy > 0), ry**2 / (rr * yy), np.nan)
-    return rms, trac
-
-
-def band_limited(signal, sample_rate: float, band: tuple[float, float]) -> np.ndarray:
-    """``signal`` (n, c) with its discrete Fourier transform's lines outside ``band`` [Hz] set to zero.
-
-    Errors of a time series are measured in the band it is controlled in, as time waveform replication does:
-    outside it the measurement holds the noise of the whole acquisition band, which no drive can correct.
-    """
-    x = np.asarray(signal, dtype=float)
-    f = np.fft.rfftfreq(x.shape[0], 1.0 / sample_rate)
-    X = np.fft.rfft(x, axis=0)
-    X[(f < band[0]) | (f > band[1])] = 0.0
-    return np.fft.irfft(X, n=x.shape[0], axis=0)
 
 
 def series_correction(time, drive, measured, reference, response_at, *, band: tuple[float, float],

@@ -5,6 +5,8 @@ Plotting is at the edge: the physics modules never import this one.
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -12,6 +14,13 @@ from matplotlib.patches import Rectangle
 from .kinematics import platform_kinematics
 from .model import Simulator
 from .targets import CHANNELS, UNITS
+
+
+def png_bytes(fig: Figure, dpi: int = 90) -> bytes:
+    """``fig`` as a PNG image."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
 
 
 def _legs_3d(ax, model: Simulator, pose=None, color="C0", alpha=1.0, label=None):
@@ -202,3 +211,48 @@ def frf_comparison_figure(frequencies, measured, models: dict, leg: int = 0) -> 
         ax.set_ylabel(f"|{CHANNELS[c]} / leg {leg + 1}|")
         ax.grid(True, which="both", alpha=0.3)
     return _finish_six(fig, axes, "frequency [Hz]", "lower right", f"response to leg {leg + 1}'s drive")
+
+
+def series_error_figure(comparison) -> Figure:
+    """A time series against its reference: ``|R|`` and the error ``|R - Y|`` per channel, amplitude spectra
+    over the compared band (a :class:`~microvib.spectrum.SeriesComparison`)."""
+    fig = Figure(figsize=(12, 8))
+    axes = fig.subplots(3, 2, sharex=True).T.ravel()
+    f = comparison.frequencies
+    for c, ax in enumerate(axes):
+        if np.any(comparison.target_amplitude[:, c] > 0):
+            ax.semilogy(f, np.maximum(comparison.target_amplitude[:, c], 1e-12), lw=0.8, color="0.5",
+                        label="target")
+        ax.semilogy(f, np.maximum(comparison.error_amplitude[:, c], 1e-12), lw=0.8, color="C3",
+                    label="error |target - measured|")
+        e = comparison.rms_error_pct[c]
+        ax.set_title(f"{CHANNELS[c]}: RMS error {e:.3g} %, TRAC {comparison.trac[c]:.6f}" if np.isfinite(e)
+                     else f"{CHANNELS[c]}: no target", fontsize=9)
+        ax.set_ylabel(f"[{UNITS[c]}]")
+        ax.grid(alpha=0.3)
+    return _finish_six(fig, axes, "frequency [Hz]", "lower right",
+                       f"time series against its target, {comparison.band[0]:.4g}-{comparison.band[1]:.4g} Hz")
+
+
+def order_tracking_figure(comparison) -> Figure:
+    """Each wheel order's amplitude error against speed, one panel per channel with a target (an
+    :class:`~microvib.order_tracking.OrderComparison`)."""
+    fig = Figure(figsize=(12, 8))
+    axes = fig.subplots(3, 2, sharex=True).T.ravel()
+    rpm = comparison.speed * 60 / (2 * np.pi)
+    amp = comparison.amplitude_error_pct
+    for c, ax in enumerate(axes):
+        for j, h in enumerate(comparison.orders):
+            if np.any(np.isfinite(amp[:, j, c])):
+                ax.plot(rpm, amp[:, j, c], ".-", lw=0.8, label=f"order {h:g}")
+        if ax.lines:
+            ax.legend(fontsize=7, loc="upper right")
+        else:
+            ax.text(0.5, 0.5, "no target on this channel", transform=ax.transAxes, ha="center", color="0.4")
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.set_ylabel(f"{CHANNELS[c]} amplitude error [%]")
+        ax.grid(alpha=0.3)
+    axes[2].set_xlabel("wheel speed [rpm]"), axes[5].set_xlabel("wheel speed [rpm]")
+    fig.suptitle("order tracking: each harmonic's amplitude error against wheel speed")
+    fig.tight_layout()
+    return fig

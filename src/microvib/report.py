@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import time as _time
 from importlib import resources
 from pathlib import Path
@@ -30,12 +29,6 @@ def _paper_table5():
     path = resources.files("microvib.data").joinpath("table5_paper.csv")
     rows = [r for r in path.read_text().splitlines() if r and not r.startswith("#")][1:]
     return np.array([[float(x) for x in r.split(",")] for r in rows])
-
-
-def _png(fig) -> bytes:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    return buf.getvalue()
 
 
 def _table(header, rows, fmt="{:.4g}") -> str:
@@ -106,7 +99,7 @@ def reproduce(out_dir, progress=print) -> dict:
     figures["legs"] = plots.legs_figure(plan.time, plan.leg_forces, strokes)
     images = {}
     for name, fig in figures.items():
-        images[name] = _png(fig)
+        images[name] = plots.png_bytes(fig)
         write_bytes(out / f"{name}.png", images[name])
 
     step(6)

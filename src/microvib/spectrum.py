@@ -1,4 +1,4 @@
-"""Tone extraction and target comparison (the paper's Table 5).
+"""Tone extraction and target comparison (the paper's Table 5), and time series against their reference.
 
 Tone extraction method
 ----------------------
@@ -21,7 +21,7 @@ import numpy as np
 from numpy.polynomial import legendre
 from scipy.signal import get_window
 
-from .targets import CHANNELS, ToneTable
+from .targets import CHANNELS, UNITS, ToneTable
 
 POLY_DEGREE = 4
 
@@ -159,6 +159,133 @@ def compare_tones(target: ToneTable, time, wrench, *, ramp: float) -> ToneCompar
     window = (float(time[0] + ramp), float(time[-1] - ramp))
     achieved = extract_tones(time, wrench, target.frequencies, window)
     return ToneComparison(target.frequencies, target.amplitudes * np.exp(1j * target.phases), achieved, window)
+
+
+def series_errors(reference, measured) -> tuple[np.ndarray, np.ndarray]:
+    """``(rms_error_pct (6,), trac (6,))`` of ``measured`` against ``reference`` (n, 6), channel by channel.
+
+    TRAC, the time response assurance criterion, is ``(r . y)^2 / ((r . r)(y . y))``: 1 for a measurement of
+    the reference's shape, whatever its scale; the RMS error carries the scale.
+    """
+    r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
+    rr, yy, ry = np.sum(r * r, axis=0), np.sum(y * y, axis=0), np.sum(r * y, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rms = np.where(rr > 0, 100 * np.sqrt(np.sum((r - y) ** 2, axis=0) / rr), np.nan)
+        trac = np.where((rr > 0) & (yy > 0), ry**2 / (rr * yy), np.nan)
+    return rms, trac
+
+
+def band_limited(signal, sample_rate: float, band: tuple[float, float]) -> np.ndarray:
+    """``signal`` (n, c) with its discrete Fourier transform's lines outside ``band`` [Hz] set to zero.
+
+    Errors of a time series are measured in the band it is controlled in, as time waveform replication does:
+    outside it the measurement holds the noise of the whole acquisition band, which no drive can correct.
+    """
+    x = np.asarray(signal, dtype=float)
+    f = np.fft.rfftfreq(x.shape[0], 1.0 / sample_rate)
+    X = np.fft.rfft(x, axis=0)
+    X[(f < band[0]) | (f > band[1])] = 0.0
+    return np.fft.irfft(X, n=x.shape[0], axis=0)
+
+
+
+def content_band(reference, sample_rate: float, fraction: float = 1e-8) -> tuple[float, float]:
+    """The band ``(lo, hi)`` [Hz] that holds all but ``fraction`` of ``reference``'s energy (n, c).
+
+    The default leaves out at most 1e-8 of the energy, so the target left outside moves an RMS error by at
+    most 0.01 %: the band a time series is compared in when none is given.
+    """
+    R = np.abs(np.fft.rfft(np.asarray(reference, dtype=float), axis=0)) ** 2
+    energy = np.cumsum(R.sum(axis=1))
+    if energy[-1] <= 0:
+        raise ValueError("the reference is zero: it has no band")
+    f = np.fft.rfftfreq(np.shape(reference)[0], 1.0 / sample_rate)
+    lo = f[np.searchsorted(energy, 0.5 * fraction * energy[-1])]
+    hi = f[min(np.searchsorted(energy, (1 - 0.5 * fraction) * energy[-1]), f.size - 1)]
+    return float(lo), float(hi)
+
+
+@dataclass(frozen=True)
+class SeriesComparison:
+    """A measured time series against its reference (a sampled target, a wheel run-up), channel by channel.
+
+    Both are limited to ``band`` over the whole record (ramps included, as they were planned) and compared
+    over ``window``, the steady part.
+    """
+
+    band: tuple                 #: (lo, hi) [Hz]
+    window: tuple               #: compared span [s]
+    rms_error_pct: np.ndarray   #: (6,) RMS of r - y over the RMS of r, NaN where r is zero
+    trac: np.ndarray            #: (6,) (r.y)^2 / (r.r y.y)
+    target_rms: np.ndarray      #: (6,) RMS of r [N, N m]
+    frequencies: np.ndarray     #: (f,) lines of the error spectrum [Hz], in the band
+    error_amplitude: np.ndarray     #: (f, 6) |R - Y| as an amplitude spectrum (a sine of amplitude A shows A)
+    target_amplitude: np.ndarray    #: (f, 6) |R| the same way
+
+    def summary(self, max_lines: int = 400) -> dict:
+        """A JSON-ready dict; the error spectrum thinned to at most ``max_lines`` lines (each the largest of
+        its group, so no peak is lost)."""
+        groups = max(1, -(-self.frequencies.size // max_lines))
+        n = self.frequencies.size // groups * groups
+        if n == 0:
+            freq, err = self.frequencies, self.error_amplitude
+        else:
+            shaped = self.error_amplitude[:n].reshape(-1, groups, 6)
+            pick = np.argmax(shaped.max(axis=2), axis=1) + np.arange(shaped.shape[0]) * groups
+            freq, err = self.frequencies[pick], self.error_amplitude[pick]
+        return {"kind": "time series", "band_hz": list(self.band), "window_s": list(self.window),
+                "max_rms_error_pct": _worst(self.rms_error_pct), "min_trac": _least(self.trac),
+                "channels": [{"channel": c, "target_rms": float(self.target_rms[i]),
+                              "rms_error_pct": _none_if_nan(self.rms_error_pct[i]),
+                              "trac": _none_if_nan(self.trac[i])} for i, c in enumerate(CHANNELS)],
+                "error_spectrum": {"frequency_hz": freq.tolist(), "amplitude": err.tolist(),
+                                   "units": list(UNITS)}}
+
+    def table(self) -> str:
+        lines = [f"{'channel':>8} {'target RMS':>12} {'RMS error %':>12} {'TRAC':>10} {'largest error line':>26}"]
+        for i, (c, u) in enumerate(zip(CHANNELS, UNITS)):
+            e, t = self.rms_error_pct[i], self.trac[i]
+            k = int(np.argmax(self.error_amplitude[:, i])) if self.frequencies.size else None
+            peak = (f"{self.error_amplitude[k, i]:.3g} {u} at {self.frequencies[k]:.4g} Hz" if k is not None
+                    else "-")
+            lines.append(f"{c:>8} {self.target_rms[i]:>10.4g} {u:<3}"[:24].ljust(24)
+                         + (f"{e:>10.4g}" if np.isfinite(e) else f"{'-':>10}")
+                         + (f"{t:>11.6f}" if np.isfinite(t) else f"{'-':>11}") + f"  {peak:>24}")
+        lines.append(f"max RMS error {_worst(self.rms_error_pct):.3g} %, min TRAC {_least(self.trac):.6f} "
+                     f"(band {self.band[0]:.4g}-{self.band[1]:.4g} Hz, window {self.window[0]:g}-{self.window[1]:g} s)")
+        return "\n".join(lines)
+
+
+def _worst(a) -> float:
+    a = np.asarray(a, dtype=float)
+    return float(np.nanmax(np.abs(a))) if np.any(np.isfinite(a)) else 0.0
+
+
+def _least(a) -> float:
+    a = np.asarray(a, dtype=float)
+    return float(np.nanmin(a)) if np.any(np.isfinite(a)) else 1.0
+
+
+def compare_series(time, reference, measured, *, band: tuple[float, float], ramp: float) -> SeriesComparison:
+    """Compare a measured series with its reference (n, 6), both at ``time``, in ``band`` [Hz].
+
+    The band limit is applied to the whole record, the errors are taken over the steady part (``ramp`` [s]
+    left out at each end); the error spectrum is that of the whole record's difference.
+    """
+    time = np.asarray(time, dtype=float)
+    r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
+    fs = 1.0 / (time[1] - time[0])
+    window = (float(time[0] + ramp), float(time[-1] - ramp))
+    steady = (time >= window[0]) & (time <= window[1])
+    r_band, y_band = band_limited(r, fs, band)[steady], band_limited(y, fs, band)[steady]
+    rms, trac = series_errors(r_band, y_band)
+    f = np.fft.rfftfreq(time.size, 1.0 / fs)
+    lines = (f >= band[0]) & (f <= band[1])
+    scale = 2.0 / time.size
+    error = scale * np.abs(np.fft.rfft(r - y, axis=0))[lines]
+    target = scale * np.abs(np.fft.rfft(r, axis=0))[lines]
+    return SeriesComparison((float(band[0]), float(band[1])), window, rms, trac,
+                            np.sqrt(np.mean(r_band**2, axis=0)), f[lines], error, target)
 
 
 def amplitude_spectrum(time, signal, window="hann"):
