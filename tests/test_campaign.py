@@ -63,6 +63,35 @@ def test_a_noisy_rig_converges_to_its_noise_floor_not_below(paper_model):
     assert min(errors[2:]) > 0.3 * floor                       # ...not below it (the worst of 12 channels)
 
 
+def test_the_noise_floor_falls_as_the_root_of_the_length_and_the_campaign_asks_for_the_length_it_needs(
+        paper_model):
+    """A tone's fitted amplitude in white noise has sigma sqrt(2/n): 4x the steady window, half the floor; the
+    length the campaign asks for brings the floor to the tolerance over NOISE_MARGIN."""
+    from microvib.campaign import NOISE_MARGIN, CampaignSettings, _needed_duration
+    rig = VirtualRig(paper_model.replace(damping=20.0), anti_alias_hz=1500.0, noise_density=1e-3, seed=4)
+    model = VirtualRig(paper_model.replace(damping=20.0), anti_alias_hz=1500.0)
+    target = ToneTable(np.array([60.0, 180.0]), np.array([[0.2, 0.1, 0.5, 0.02, 0.02, 0.01]] * 2),
+                       np.zeros((2, 6)))
+    response = model.response(target.frequencies, FS)
+    settings = CampaignSettings(tolerance_pct=30.0, tolerance_deg=90.0, ramp=0.1, max_duration=12.0)     # a very noisy rig
+
+    def floor(duration, seed):
+        t = np.arange(int(duration * FS) + 1) / FS
+        measured = dataclasses.replace(rig, seed=seed).play(t, np.zeros((t.size, 6)))
+        return t, tone_correction(target, t, np.zeros((t.size, 6)), measured, response, ramp=0.1).noise_floor_pct
+
+    t, short = floor(0.6, 1)
+    _, long = floor(1.8, 2)                            # steady 0.4 s -> 1.6 s
+    assert long / short == pytest.approx(0.5, rel=0.2)
+    needed = _needed_duration(t, short, settings)
+    assert needed is not None and needed > 0.6
+    _, achieved = floor(needed, 3)
+    assert achieved == pytest.approx(settings.tolerance_pct / NOISE_MARGIN, rel=0.25)
+    assert _needed_duration(np.arange(int(needed * FS) + 1) / FS, 0.5 * achieved, settings) is None
+    capped = CampaignSettings(tolerance_pct=30.0, tolerance_deg=90.0, ramp=0.1, max_duration=needed / 2)
+    assert _needed_duration(t, short, capped) == pytest.approx(needed / 2, abs=0.1)
+
+
 @pytest.mark.slow
 def test_campaign_on_the_example_rig_writes_its_files_and_stops_with_a_reason(tmp_path):
     out = tmp_path / "run"
@@ -77,8 +106,12 @@ def test_campaign_on_the_example_rig_writes_its_files_and_stops_with_a_reason(tm
     assert plays[0]["max_difference_pct"] < 2.0                      # the calibrated model's open loop
     if len(plays) > 1:
         assert plays[1]["max_difference_pct"] < plays[0]["max_difference_pct"]
+    best = next(p for p in plays if p["drive"] == summary["final_drive"])
+    assert summary["final_errors"]["max_difference_pct"] == pytest.approx(best["max_difference_pct"], rel=1e-9)
+    for before, after in zip(plays, plays[1:]):             # a play lengthened when its noise asked for it
+        assert after["duration_s"] == pytest.approx(before.get("next_duration_s", before["duration_s"]), abs=1e-3)
     html = (out / "report.html").read_text()
-    assert "Convergence" in html and "data:image/png;base64" in html
+    assert "Convergence" in html and "data:image/png;base64" in html and "Final errors" in html
     assert (out / "calibrated.toml").is_file() and (out / "frf.npz").is_file()
     # an existing campaign folder is never overwritten
     again = CliRunner().invoke(app, ["campaign", "--out", str(out)])
@@ -95,3 +128,27 @@ def test_leakage_is_relative_to_the_largest_target_of_the_same_kind():
     leak = compare_tones(target, t, achieved, ramp=0.0).leakage_pct[0]
     assert leak[4] == pytest.approx(1.0, rel=1e-6)               # of 0.1 N m
     assert leak[1] == pytest.approx(0.1, rel=1e-6)               # of 10 N
+
+
+def test_one_stop_rule_names_the_floor_a_divergence_and_a_stall():
+    from microvib.iteration import stop_reason
+    assert stop_reason(0.5, None) is None and stop_reason(0.5, 1.0, 0.4) is None      # fell by more than a tenth
+    assert stop_reason(0.3, 0.25, floor=0.1)[0] == "floor"                            # grew, within 4 sigma
+    assert stop_reason(0.3, 0.25, floor=0.05)[0] == "diverges"
+    assert stop_reason(0.95, 1.0, floor=0.05)[0] == "stalls"
+
+
+def test_the_series_noise_floor_is_the_rms_error_that_the_noise_alone_gives():
+    """White noise on a band-limited record: the floor read off the band's empty lines matches the RMS error
+    that noise makes in the band."""
+    from microvib.iteration import series_noise_floor_pct
+    from microvib.spectrum import series_errors
+    rng = np.random.default_rng(5)
+    t = np.arange(40000) / FS
+    reference = band_limited(rng.normal(size=(t.size, 6)), FS, (20.0, 100.0))
+    measured = reference + 0.01 * rng.normal(size=reference.shape)
+    band = (10.0, 400.0)
+    floor = series_noise_floor_pct(reference, measured, FS, band)
+    rms, _ = series_errors(band_limited(reference, FS, band), band_limited(measured, FS, band))
+    assert floor == pytest.approx(rms.max(), rel=0.1)
+    assert series_noise_floor_pct(reference, reference, FS, band) == pytest.approx(0.0, abs=1e-9)

@@ -53,7 +53,7 @@ BOUND = 4.0
 #: The standard error's floor, relative to the largest entry of the row (model and estimator bias).
 MODEL_FLOOR = 2e-3
 #: Without a band, lines below this many times the design's highest suspension mode are left out.
-MODE_MARGIN = 2.0
+MODE_MARGIN = 3.0
 #: Lines whose smallest multiple coherence is below this are left out of the fit.
 MIN_COHERENCE = 0.5
 
@@ -237,7 +237,8 @@ class _Parametrisation:
 
 
 def calibrate(design_rig, frf, *, sample_rate: float, band: tuple[float, float] | None = None,
-              priors: dict | None = None, progress=None) -> Calibration:
+              excited: tuple[float, float] | None = None, priors: dict | None = None,
+              progress=None) -> Calibration:
     """Fit ``design_rig`` (a :class:`~microvib.rig.VirtualRig`: the design and its measuring chain as declared)
     to an identified response.
 
@@ -252,6 +253,9 @@ def calibrate(design_rig, frf, *, sample_rate: float, band: tuple[float, float] 
     band : (float, float), optional
         Lines fitted [Hz]; when omitted, every line above :data:`MODE_MARGIN` times the design's highest
         suspension mode. Only lines with coherence at least :data:`MIN_COHERENCE` are fitted.
+    excited : (float, float), optional
+        The band the excitation covered [Hz]: lines outside it, or within two lines of its edges (where the
+        estimator's windowed blocks leak across the edge and bias H1 by up to 100 %), are left out.
     priors : dict, optional
         Prior spreads by tolerance key (:data:`DEFAULT_PRIORS`).
     progress : callable, optional
@@ -267,6 +271,9 @@ def calibrate(design_rig, frf, *, sample_rate: float, band: tuple[float, float] 
         highest = float(np.max(normal_modes(design_rig.machine).frequencies_hz))
         band = (MODE_MARGIN * highest, np.inf)
     keep &= (f >= band[0]) & (f <= band[1])
+    if excited is not None:
+        line = float(np.median(np.diff(f))) if f.size > 1 else 0.0
+        keep &= (f >= excited[0] + 2 * line) & (f <= excited[1] - 2 * line)
     if np.count_nonzero(keep) < 3:
         raise MicrovibError("the identified response has fewer than 3 coherent lines in the band: identify over a "
                             "longer, stronger excitation")

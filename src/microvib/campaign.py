@@ -13,10 +13,11 @@ Edge module. The steps, each the library call behind one file-based command:
    (:func:`~microvib.iteration.through_inverse`), the DAC's hold compensated;
 6. **play** and **iterate** (:func:`~microvib.iteration.tone_correction`,
    :func:`~microvib.iteration.series_correction`) with the calibrated
-   model's response, until the tolerance is met or the plays run out. A step
-   whose error grew stops the loop (it diverges); one that gains less than
-   :data:`STALL_RATIO` stops it too (it stalls: the noise floor), and the
-   best drive so far is the result.
+   model's response, until the tolerance is met or the plays run out, the
+   tone drives made as long as the measured noise needs
+   (:data:`NOISE_MARGIN`). A step that gains less than a tenth stops the loop
+   (:func:`~microvib.iteration.stop_reason`: at the noise floor, diverging or
+   stalling), and the best drive so far is the result.
 """
 
 from __future__ import annotations
@@ -36,18 +37,38 @@ from .config import LoadedModel, model_file_text, rig_from_table
 from .errors import LimitError, MicrovibError
 from .files import atomic_output, drive_columns, write_columns, write_json, write_text
 from .identification import estimate_frf, random_excitation
-from .iteration import series_correction, through_inverse, tone_correction
+from .iteration import (ramped_tones, series_correction, series_noise_floor_pct, stop_reason, through_inverse,
+                        tone_correction)
 from .planning import compensate_zero_order_hold, plan_exact
 from .planning.commands import force_commands
 from .planning.limits import check_drive_limits
 from .planning.request import raised_cosine_envelope
-from .spectrum import band_limited, compare_tones, series_errors
-from .targets import ToneTable
+from .order_tracking import compare_orders
+from .spectrum import band_limited, compare_series, compare_tones, content_band, series_errors
+from .targets import CHANNELS, ToneTable
+from .wheel import RPM
 
-#: A step that leaves more than this fraction of the error has stalled (the measurement's noise floor).
-STALL_RATIO = 0.9
-#: An error within this many standard deviations of the measurement's noise is at its floor.
-NOISE_FLOOR_FACTOR = 4.0
+#: Tone drives are made long enough for the noise on the weakest tone, one sigma, to be this many times
+#: below the tolerance: the error of a corrected drive is its own play's noise and the noise the correction
+#: took in from the play before (sqrt(2) sigma per entry), the largest of some tens of entries about 3 of those.
+NOISE_MARGIN = 5.0
+#: The speed step of a run-up's order tracking in the report [rpm].
+ORDER_SPEED_STEP_RPM = 50.0
+
+
+def _needed_duration(time, noise_pct: float, s) -> float | None:
+    """The tone drive's length [s] that brings the noise on the weakest tone to the tolerance over
+    :data:`NOISE_MARGIN`, or None when the drive is long enough already (or can be no longer).
+
+    A tone's fitted amplitude in white noise has a standard deviation of ``sigma sqrt(2 / n)``: it falls as the
+    square root of the steady window's length. Lengths are rounded up to 0.1 s and capped at ``max_duration``.
+    """
+    goal = min(s.tolerance_pct, 100 * np.radians(s.tolerance_deg)) / NOISE_MARGIN
+    if noise_pct <= goal:
+        return None
+    steady = float(time[-1] - time[0]) - 2 * s.ramp
+    needed = min(np.ceil(10 * (steady * (noise_pct / goal) ** 2 + 2 * s.ramp)) / 10, s.max_duration)
+    return float(needed) if needed > float(time[-1] - time[0]) + 1e-9 else None
 
 
 @dataclass(frozen=True)
@@ -57,10 +78,11 @@ class CampaignSettings:
     sample_rate: float = 20_000.0            #: drive and acquisition rate [Hz]
     excitation_duration: float = 4.0         #: [s], ramps included
     excitation_band: tuple = (10.0, 1000.0)  #: [Hz]
-    excitation_level: float = 0.05           #: RMS per leg [N, or V with actuators]
+    excitation_level: float = 0.5            #: RMS per leg [N, or V with actuators]
     excitation_ramp: float = 0.2             #: [s]
     resolution: float = 5.0                  #: of the identified response [Hz]
-    duration: float = 0.6                    #: of the target's drive [s], ramps included (tones)
+    duration: float = 0.6                    #: of the target's first drive [s], ramps included (tones)
+    max_duration: float = 12.0               #: the longest tone drive the noise may ask for [s]
     ramp: float = 0.1                        #: [s]
     iterations: int = 5                      #: plays of the target's drive, at most
     tolerance_pct: float = 0.1               #: amplitude (tones) or RMS (time series) error to reach [%]
@@ -132,7 +154,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
 
     # 4: calibrate
     progress("calibrate the design to the identified response")
-    cal = calibrate(design_rig, frf, sample_rate=fs, priors=priors)
+    cal = calibrate(design_rig, frf, sample_rate=fs, excited=s.excitation_band, priors=priors)
     progress(f"  misfit {cal.misfit_design_pct:.3g} % (design) -> {cal.misfit_pct:.3g} % (calibrated)")
     chain = cal.measurement_table(table) if table else None
     write_text(out / "calibrated.toml", model_file_text(cal.model, f"{design.source} calibrated by microvib "
@@ -148,17 +170,27 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         duration = float(target.speed.duration) or s.duration
     else:
         duration = float(np.ptp(target.time))
-    time = np.arange(int(round(duration * fs)) + 1) / fs
-    true_target = through_inverse(target, time, lambda f: cal.rig.measuring_response(f, fs))
-    progress(f"plan exactly on the calibrated model: {duration:g} s at {fs:g} Hz")
-    plan = plan_exact(cal.model, true_target, sample_rate=fs, duration=duration, ramp=s.ramp)
-    time = plan.time
-    drive = force_commands(cal.model, compensate_zero_order_hold(plan.leg_forces, fs))
+
+    def planned(duration):
+        """The exact plan on the calibrated model for what the calibrated chain shows as the target."""
+        time = np.arange(int(round(duration * fs)) + 1) / fs
+        true_target = through_inverse(target, time, lambda f: cal.rig.measuring_response(f, fs))
+        progress(f"plan exactly on the calibrated model: {duration:g} s at {fs:g} Hz")
+        plan = plan_exact(cal.model, true_target, sample_rate=fs, duration=duration, ramp=s.ramp)
+        return plan.time, force_commands(cal.model, compensate_zero_order_hold(plan.leg_forces, fs))
+    time, drive = planned(duration)
+    correction = np.zeros((target.frequencies.size, 6), complex) if tones else None    # the tones' sum of steps
     # what the plan makes the measurement show: the target under the plan's ramps; errors over the steady part
     reference = None if tones else target.wrench(time) * raised_cosine_envelope(time - time[0], time[-1] - time[0],
                                                                                 s.ramp)[:, None]
     steady = (time >= time[0] + s.ramp) & (time <= time[-1] - s.ramp)
-    band = (s.excitation_band[0], min(s.excitation_band[1], 0.45 * fs))
+    band = None
+    if not tones:       # corrected and measured where the target has content and the response was identified
+        content = content_band(reference, fs)
+        band = (max(content[0], s.excitation_band[0]), min(content[1], s.excitation_band[1], 0.45 * fs))
+        if band[0] >= band[1]:
+            raise MicrovibError(f"the target's content ({content[0]:g}-{content[1]:g} Hz) lies outside the "
+                                f"identified band {s.excitation_band[0]:g}-{s.excitation_band[1]:g} Hz")
 
     def response_at(f):
         return cal.rig.response(f, fs)
@@ -176,7 +208,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         progress(f"play {k}")
         measured = player.play(time, drive)
         write_columns(out / f"measured_{k}.csv", ("Fx", "Fy", "Fz", "Mx", "My", "Mz"), time, measured)
-        entry = {"drive": name, "measured": f"measured_{k}.csv",
+        entry = {"drive": name, "measured": f"measured_{k}.csv", "duration_s": float(time[-1] - time[0]),
                  "peak_drive": np.max(np.abs(drive), axis=0).tolist()}
         if tones:
             entry.update(_tone_errors(target, time, measured, s.ramp))
@@ -192,31 +224,41 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
             entry.update({"rms_error_pct": float(np.nanmax(rms)), "rms_error_pct_per_channel": rms.tolist(),
                           "trac_min": float(np.nanmin(trac)), "trac_per_channel": trac.tolist()})
             step = series_correction(time, drive, measured, reference, response_at, band=band, gain=s.gain)
-            error, floor = entry["rms_error_pct"], 0.0
+            floor = series_noise_floor_pct(reference, measured, fs, band)
+            error, entry["noise_floor_pct"] = entry["rms_error_pct"], floor
             done = error <= s.tolerance_pct
-            progress(f"  RMS error {error:.3g} %, TRAC {entry['trac_min']:.6f} (worst channel)")
+            progress(f"  RMS error {error:.3g} %, TRAC {entry['trac_min']:.6f} (worst channel; the noise alone "
+                     f"{floor:.2g} %)")
         plays.append(entry)
         if best is None or error < best[0]:
             best = (error, k)
+            best_record = (time, measured, reference)
         if done:
             stop = f"the tolerance is met after {k} plays"
             break
-        if len(plays) > 1:
-            previous = plays[-2]["max_vector_error_pct" if tones else "rms_error_pct"]
-            if error > STALL_RATIO * previous and error <= NOISE_FLOOR_FACTOR * floor:
-                stop = (f"the loop stalls at the floor of the measurement's noise ({error:.3g} %, noise "
-                        f"{floor:.2g} % one sigma on the weakest tone); longer drives average it down")
-                break
-            if error > previous:
-                stop = f"the loop diverges: the error grew from {previous:.4g} % to {error:.4g} %"
-                break
-            if error > STALL_RATIO * previous:
-                stop = f"the loop stalls at {error:.4g} % (from {previous:.4g} %)"
+        longer = tones and _needed_duration(time, floor, s) if k < s.iterations else None
+        if not longer:
+            previous = plays[-2]["max_vector_error_pct" if tones else "rms_error_pct"] if len(plays) > 1 else None
+            reason = stop_reason(error, previous, floor)
+            if reason is not None:
+                stop = reason[1]
                 break
         if k == s.iterations:
             stop = f"{k} plays done without meeting the tolerance"
             break
-        drive = step.drive
+        if tones:
+            correction = correction + step.step_phasors
+        if longer:
+            # the noise, not the drive, would hold the error up: play longer from now on, with the
+            # corrections so far (tone phasors, independent of the length) on the new length's plan
+            entry["next_duration_s"] = longer
+            progress(f"  the noise ({floor:.2g} % one sigma) would hide {s.tolerance_pct:g} %: the next drives "
+                     f"last {longer:g} s")
+            time, drive = planned(longer)
+            drive = drive + ramped_tones(target.frequencies, correction, time, s.ramp)
+        else:
+            drive = step.drive
+    final = _final_comparison(target, best_record, band, s) if best else None
     summary = {
         "kind": "microvib campaign", "design": design.source, "design_sha256": design.sha256,
         "settings": dataclasses.asdict(s), "target_kind": "tones" if tones else "time series",
@@ -227,15 +269,34 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         "plays": plays, "stopped": stop,
         "final_drive": plays[best[1] - 1]["drive"] if best else None,
         "final_measured": plays[best[1] - 1]["measured"] if best else None,
+        "final_errors": final[0].summary() if final else None,
+        "final_order_tracking": final[1].summary(CHANNELS) if final and final[1] is not None else None,
         "wall_s": _time.perf_counter() - started,
     }
     write_json(out / "summary.json", summary)
-    write_text(out / "report.html", _report(summary, cal, design_rig, frf, fs, model))
+    write_text(out / "report.html", _report(summary, cal, design_rig, frf, fs, model, final))
     progress(f"{stop}; wrote {out / 'summary.json'} and {out / 'report.html'}")
     return summary
 
 
-def _report(summary: dict, cal, design_rig, frf, fs: float, model) -> str:
+def _final_comparison(target, record, band, s):
+    """``(comparison, order comparison or None)`` of the best play: Table 5 for tones; RMS, TRAC and the error
+    spectrum for a series; and for a wheel run-up each order's error against speed."""
+    time, measured, reference = record
+    if isinstance(target, ToneTable):
+        return compare_tones(target, time, measured, ramp=s.ramp), None
+    series = compare_series(time, reference, measured, band=band, ramp=s.ramp)
+    if not (hasattr(target, "speed") and target.speed.duration > 0):
+        return series, None
+    steady = (time >= time[0] + s.ramp) & (time <= time[-1] - s.ramp)
+    orders = sorted({float(h) for hm in target.channels.values() for h, c in zip(hm.orders, hm.coefficients)
+                     if c != 0})
+    t = time[steady]
+    return series, compare_orders(t, reference[steady], measured[steady], target.speed.angle(t),
+                                  target.speed.speed(t), orders, speed_step=ORDER_SPEED_STEP_RPM * RPM)
+
+
+def _report(summary: dict, cal, design_rig, frf, fs: float, model, final=None) -> str:
     """The campaign's HTML page: convergence, the response measured against the design and the calibrated
     model, the parameters' changes, the final errors and the drives' peaks against the limits."""
     from . import plots
@@ -265,6 +326,16 @@ def _report(summary: dict, cal, design_rig, frf, fs: float, model) -> str:
         rows = [[i + 1, p["rms_error_pct"], p["trac_min"]] + p["rms_error_pct_per_channel"] for i, p in enumerate(plays)]
         convergence = _table(["play", "largest RMS error [%]", "smallest TRAC", "Fx", "Fy", "Fz", "Mx", "My", "Mz"],
                              rows, fmt="{:.6g}")
+    final_section = ""
+    if final is not None:
+        comparison, orders = final
+        final_section = (f"<h2>Final errors ({summary['final_drive']})</h2>"
+                         f"<pre>{html.escape(comparison.table())}</pre>")
+        if not tones:
+            final_section += img(plots.series_error_figure(comparison), "error spectrum")
+        if orders is not None:
+            final_section += (img(plots.order_tracking_figure(orders), "order tracking")
+                              + f"<pre>{html.escape(orders.table(CHANNELS))}</pre>")
     params = _table(["parameter", "design", "fitted", "change", "uncertainty", "unit"],
                     [[p.name, p.design, v, v - p.design, sd, p.unit] for p, v, sd in
                      zip(cal.parameters, cal.fitted, cal.uncertainty)], fmt="{:.5g}")
@@ -279,6 +350,7 @@ td,th{{border:1px solid #bbb;padding:2px 6px;text-align:right}} img{{max-width:1
 {html.escape(str(summary['final_drive']))} (measured: {html.escape(str(summary['final_measured']))}).
 Wall time {summary['wall_s']:.1f} s.</p>
 <h2>Convergence</h2>{figures[0]}{convergence}
+{final_section}
 <h2>Identified response, design and calibrated model</h2>
 <p>Misfit over {cal.lines} lines ({cal.band_hz[0]:g}-{cal.band_hz[1]:g} Hz): design {cal.misfit_design_pct:.3g} %,
 calibrated {cal.misfit_pct:.3g} % (reduced chi-square {cal.reduced_chi_square:.3g}).

@@ -661,8 +661,9 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
                        "the example's when omitted."),
               resolution: float = typer.Option(5.0, "--resolution", help="Frequency resolution of the FRF [Hz]."),
               band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines fitted LO HI [Hz]; "
-                                                                 "when omitted, every line above twice the design's "
-                                                                 "highest suspension mode (coherent lines only).")):
+                                                                 "when omitted, every line above three times the "
+                                                                 "design's highest suspension mode and inside the "
+                                                                 "excitation's recorded band (coherent lines only).")):
     """Fit the design's parameters to what the machine measured; write the calibrated model.
 
     Identifies the response from the excitation (H1) and fits the joints, each
@@ -675,7 +676,7 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     """
     from .calibration import calibrate as fit
     from .config import declared_chain, load_model, model_file_text, read_tolerances, rig_from_table
-    from .files import check_outputs, sidecar, write_text
+    from .files import check_outputs, read_sidecar, sidecar, write_text
 
     check_outputs({"--drive": drive, "--measured": measured, "--config": config, "--measurement": measurement,
                    "--tolerances": tolerances}, {"--out": out, "the sidecar of --out": sidecar(out)})
@@ -689,7 +690,9 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     fs = 1.0 / (time[1] - time[0])
     from tqdm import tqdm
     with tqdm(desc="fitting", unit=" model evaluations", disable=None, leave=False) as bar:
+        excited = read_sidecar(drive).get("band_hz")          # an excite drive records its band
         result = fit(design_rig, frf, sample_rate=fs, band=band, priors=priors,
+                     excited=tuple(excited) if isinstance(excited, list) and len(excited) == 2 else None,
                      progress=lambda n: bar.update(n - bar.n))
     chain = result.measurement_table(table) if table else None
     text = model_file_text(result.model, f"{loaded.source} calibrated by microvib calibrate\nfrom {drive} and "
@@ -727,16 +730,24 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
                  help="A file whose [measurement] table declares the chain, where --config has none (with --rig: "
                       "the rig file's own declaration, less its sensitivities and cross talk)."),
              iterations: int = typer.Option(5, "--iterations", help="Plays of the target's drive, at most."),
-             tolerance: float = typer.Option(0.1, "--tolerance", help="Error to reach [%]: each tone's amplitude "
-                                             "(and phase, in degrees), or each channel's RMS for a time series."),
+             tolerance: float = typer.Option(0.1, "--tolerance", help="Error to reach [%]: each tone's "
+                                             "amplitude, or each channel's RMS for a time series."),
+             phase_tolerance: float = typer.Option(0.1, "--phase-tolerance",
+                                                   help="Each tone's phase error to reach [deg]."),
              sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="Drive and acquisition rate [Hz]."),
-             duration: float = typer.Option(0.6, "--duration", help="Drive length for tones and constant-speed "
-                                            "wheels [s] (a run-up or a series takes its own)."),
+             duration: float = typer.Option(0.6, "--duration", help="First drive's length for tones and "
+                                            "constant-speed wheels [s] (a run-up or a series takes its own)."),
+             max_duration: float = typer.Option(12.0, "--max-duration", help="Longest tone drive [s]: later "
+                                                "drives are made as long as the measured noise needs, up to this."),
              excitation_duration: float = typer.Option(4.0, "--excitation-duration", help="[s]"),
-             level: float = typer.Option(0.05, "--level", help="Excitation RMS per leg [N]."),
+             level: float = typer.Option(0.5, "--level", help="Excitation RMS per leg [N]."),
              gain: float = typer.Option(1.0, "--gain", help="B, the correction's gain (0 < B <= 1.5).")):
     """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
 
+    Tone drives start at --duration; when a play's noise on the weakest tone
+    (one sigma) is above a fifth of the tolerance, the next drives are made
+    long enough for it not to be (the noise falls as the square root of the
+    length), up to --max-duration, the corrections so far kept.
     Stops at the tolerance, after --iterations plays, or when a step's error
     grows or shrinks by less than 10 %: within four standard deviations of
     the measurement's noise it says the loop stalls at the noise floor,
@@ -745,6 +756,7 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     drive and measurement, frf.npz, calibrated.toml, summary.json (plays,
     final_drive, final_measured) and report.html into --out.
     """
+    import math
     from importlib import resources
 
     from .campaign import CampaignSettings, RigPlayer, run_campaign
@@ -757,8 +769,12 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
         raise MicrovibError(f"--out {out}: must be a new or empty folder (a campaign's files are not overwritten)")
     if not (iterations >= 1):
         raise MicrovibError(f"--iterations must be at least 1, got {iterations}")
-    if not (tolerance > 0):
-        raise MicrovibError(f"--tolerance must be positive, got {tolerance!r}")
+    for name, value in (("--tolerance", tolerance), ("--phase-tolerance", phase_tolerance)):
+        if not (value > 0 and math.isfinite(value)):
+            raise MicrovibError(f"{name} must be positive, got {value!r}")
+    if not (math.isfinite(duration) and 0 < duration <= max_duration):
+        raise MicrovibError(f"--duration must be positive and at most --max-duration ({max_duration:g} s), "
+                            f"got {duration!r}")
     design = load_model(config)
     chain = None
     if measurement is not None:
@@ -774,8 +790,9 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
         typer.echo(f"playing on the rig {rig_path}", err=True)
     tgt = _load_target(target, design.simulator)
     settings = CampaignSettings(sample_rate=sample_rate, excitation_duration=excitation_duration,
-                                excitation_level=level, duration=duration, iterations=iterations,
-                                tolerance_pct=tolerance, tolerance_deg=tolerance, gain=gain,
+                                excitation_level=level, duration=duration, max_duration=max_duration,
+                                iterations=iterations, tolerance_pct=tolerance, tolerance_deg=phase_tolerance,
+                                gain=gain,
                                 excitation_band=(10.0, min(1000.0, 0.2 * sample_rate)))
     summary = run_campaign(out, design, play, tgt, chain_table=chain, settings=settings,
                            progress=lambda m: typer.echo(m, err=True))
@@ -797,7 +814,9 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
             rcond: float = typer.Option(1e-3, "--rcond", help="Singular values of H below this fraction of the "
                                                               "largest are left out of its inverse."),
             band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines corrected LO HI [Hz] "
-                                                               "(time series); the response's range when omitted.")):
+                                                               "(time series); when omitted, where the target has "
+                                                               "content (all but 1e-8 of its energy) and the "
+                                                               "response is known.")):
     """One drive correction, d_k+1 = d_k + B H^+ (r - y_k), tone by tone or line by line.
 
     Tone targets (tone tables, constant-speed wheels) are corrected tone by
@@ -806,15 +825,17 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     each channel's RMS error and TRAC, with the error spectrum in the
     sidecar) and records it in the new drive's sidecar; refuses a step whose
     error grew since the last one (the loop diverges, or stalls at the noise
-    floor) and any drive beyond the limits. Without --frf the response is the
+    floor: within four standard deviations of the measurement's noise), notes
+    a step that gained less than a tenth, and refuses any drive beyond the limits. Without --frf the response is the
     model's, through the measuring chain its file declares.
     """
     import numpy as np
 
     from .config import load_model, rig_from_table
     from .files import check_outputs, compared_target, drive_columns, read_played, read_sidecar, sidecar, write_columns
-    from .iteration import frf_tone_response, series_correction, tone_correction
+    from .iteration import frf_tone_response, series_correction, series_noise_floor_pct, stop_reason, tone_correction
     from .planning.limits import check_drive_limits
+    from .spectrum import content_band
     from .planning.request import raised_cosine_envelope
     from .targets import CHANNELS, ToneTable
     from .wheel import WheelModel, wheel_tone_table
@@ -861,24 +882,29 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     else:                   # a time series or a run-up: line by line over the whole record
         envelope = raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None]
         reference = tgt.wrench(time) * envelope
-        lo, hi = band if band is not None else (max(known[0], 1.0 / (time[-1] - time[0])), min(known[1], 0.45 * fs))
+        if band is None:       # where the target has content and the response is known
+            content = content_band(reference, fs)
+            band = (max(known[0], content[0], 1.0 / (time[-1] - time[0])), min(known[1], content[1], 0.45 * fs))
+            if band[0] >= band[1]:
+                raise MicrovibError(f"the target's content ({content[0]:g}-{content[1]:g} Hz) lies outside the "
+                                    f"response's {known[0]:g}-{known[1]:g} Hz: give --band")
+        lo, hi = band
         step = series_correction(time, d, y, reference, response_at, band=(lo, hi), gain=gain, rcond=rcond)
         f, spectrum = step.error_spectrum
         keep = np.nonzero((f >= lo) & (f <= hi))[0]
         keep = keep[:: max(1, keep.size // 400)]
-        error, floor = step.max_rms_error_pct, 0.0
-        record = {"max_error_pct_before": error, "rms_error_pct_before": step.rms_error_pct.tolist(),
+        error, floor = step.max_rms_error_pct, series_noise_floor_pct(reference, y, fs, (lo, hi))
+        record = {"max_error_pct_before": error, "noise_floor_pct": floor, "rms_error_pct_before": step.rms_error_pct.tolist(),
                   "trac_before": step.trac.tolist(), "band_hz": [lo, hi],
                   "error_spectrum": {"frequency_hz": f[keep].tolist(), "amplitude": spectrum[keep].tolist()}}
         report = ("error before the step: RMS " + ", ".join(f"{c} {e:.3g} %" for c, e in zip(CHANNELS,
                                                                                            step.rms_error_pct))
                   + "; TRAC " + ", ".join(f"{t:.6f}" for t in step.trac))
-    if previous is not None and error > previous:
-        if error <= 4 * max(floor, 1e-300) or error <= 1.5 * previous:
-            raise MicrovibError(f"the loop stalls: the error went from {previous:.4g} % to {error:.4g} %, the floor "
-                                "of the measurement's noise; a longer drive averages it down")
-        raise MicrovibError(f"the loop diverges: the error grew from {previous:.4g} % to {error:.4g} % since the last "
-                            "step; lower --gain or identify the machine again")
+    reason = stop_reason(error, previous, floor)
+    if reason is not None and (reason[0] == "diverges" or (reason[0] == "floor" and error > previous)):
+        raise MicrovibError(reason[1].replace("the gain", "--gain"))     # a step from a worse drive: refused
+    if reason is not None:
+        typer.echo(f"note: {reason[1]}", err=True)
     check_drive_limits(model, time, step.drive)
     write_columns(out, drive_columns(model), time, step.drive)
     kept = {k: v for k, v in drive_meta.items() if k not in ("legs", "diagnostics")}     # stale for the new drive

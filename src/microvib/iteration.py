@@ -24,6 +24,60 @@ from .spectrum import band_limited, extract_tones, series_errors
 from .targets import SampledTarget, ToneTable
 
 
+#: A step that leaves more than this fraction of the error has stalled.
+STALL_RATIO = 0.9
+#: An error within this many standard deviations of the measurement's noise is at its floor.
+NOISE_FLOOR_FACTOR = 4.0
+
+
+def stop_reason(error: float, previous: float | None, floor: float = 0.0) -> tuple[str, str] | None:
+    """Whether a loop should stop after a play whose error is ``error`` (the play before: ``previous``).
+
+    Returns None to go on, or ``(kind, message)`` with ``kind``:
+
+    * ``"floor"``: the error did not fall by a tenth and lies within :data:`NOISE_FLOOR_FACTOR` standard
+      deviations ``floor`` of the measurement's noise: the noise, not the drive, holds it up;
+    * ``"diverges"``: it grew, above the noise floor;
+    * ``"stalls"``: it fell by less than a tenth (:data:`STALL_RATIO`), above the noise floor.
+
+    Errors and ``floor`` in one unit (%).
+    """
+    if previous is None or error <= STALL_RATIO * previous:
+        return None
+    if error <= NOISE_FLOOR_FACTOR * floor:
+        return "floor", (f"the loop stalls at the floor of the measurement's noise: {error:.4g} % after "
+                         f"{previous:.4g} %, the noise {floor:.2g} % one sigma; longer drives average it down")
+    if error > previous:
+        return "diverges", (f"the loop diverges: the error grew from {previous:.4g} % to {error:.4g} %; lower "
+                            "the gain or identify the machine again")
+    return "stalls", f"the loop stalls at {error:.4g} % (from {previous:.4g} %), above the measurement's noise"
+
+
+def series_noise_floor_pct(reference, measured, sample_rate: float, band: tuple[float, float],
+                           quiet: float = 1e-4) -> float:
+    """The RMS error [%] that the measurement's noise alone gives a series in ``band``: the worst channel's.
+
+    The noise's level is read off the lines of the band where the reference has less than ``quiet`` of its
+    largest line (none of the target there, so what the measurement shows is noise, or what no drive
+    makes), taken as flat across the band, and set against the reference's RMS. 0 where no line is quiet.
+    """
+    r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
+    f = np.fft.rfftfreq(r.shape[0], 1.0 / sample_rate)
+    R, Y = np.fft.rfft(r, axis=0), np.fft.rfft(y, axis=0)
+    lines = (f >= band[0]) & (f <= band[1])
+    worst = 0.0
+    for c in range(r.shape[1]):
+        power = np.abs(R[lines, c]) ** 2
+        if not np.any(power > 0):
+            continue
+        empty = power < quiet**2 * power.max()
+        if np.count_nonzero(empty) < 10:
+            continue
+        noise = np.mean(np.abs(Y[lines, c][empty]) ** 2) * np.count_nonzero(lines)
+        worst = max(worst, float(100 * np.sqrt(noise / power.sum())))
+    return worst
+
+
 def frf_tone_response(frf: dict, frequencies) -> np.ndarray:
     """An identified ``FRF.npz``'s ``H`` at ``frequencies`` (k, 6, 6), interpolated linearly between its lines."""
     f, H = np.asarray(frf["frequency_hz"]), np.asarray(frf["H"])
@@ -47,6 +101,7 @@ class Correction:
     max_error_pct: float            #: the largest vector error over tones and channels with a target [%]
     dropped_singular_values: int    #: how many the regularised inverse left out, over all tones
     noise_floor_pct: float = 0.0    #: the measurement's noise on the worst-measured tone, one sigma over |r| [%]
+    step_phasors: np.ndarray | None = None  #: (tones, 6) the phasors added to the drive, B included
 
 
 def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp: float, gain: float = 1.0,
@@ -84,14 +139,21 @@ def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp:
         keep = s >= rcond * s[0]
         dropped += int(np.count_nonzero(~keep))
         delta[k] = Vh[keep].conj().T @ ((U[:, keep].conj().T @ error[k]) / s[keep])
-    envelope = raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None]
-    omega = 2 * np.pi * target.frequencies
-    step = envelope * np.imag(np.exp(1j * omega[None, :, None] * time[:, None, None])
-                              * (gain * delta)[None]).sum(axis=1)
+    step = ramped_tones(target.frequencies, gain * delta, time, ramp)
     finite = error_pct[np.isfinite(error_pct)]
     floor = floor[np.isfinite(floor)]
     return Correction(np.asarray(drive, dtype=float) + step, error_pct, float(finite.max()) if finite.size else 0.0,
-                      dropped, float(floor.max()) if floor.size else 0.0)
+                      dropped, float(floor.max()) if floor.size else 0.0, gain * delta)
+
+
+def ramped_tones(frequencies, phasors, time, ramp: float) -> np.ndarray:
+    """``sum_k Im(P_k e^{i 2 pi f_k t})`` (n, channels) under raised-cosine ramps of ``ramp`` [s] at both ends:
+    a tone correction as it is added to a drive of any length (``t`` from the drive's first sample on)."""
+    time = np.asarray(time, dtype=float)
+    envelope = raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None]
+    omega = 2 * np.pi * np.asarray(frequencies, dtype=float)
+    return envelope * np.imag(np.exp(1j * omega[None, :, None] * time[:, None, None])
+                              * np.asarray(phasors)[None]).sum(axis=1)
 
 
 def through_inverse(target, time, response_at) -> object:
