@@ -116,3 +116,21 @@ def test_compare_a_run_up_through_the_command_line(tmp_path):
     assert r.exit_code != 0 and "--band" in r.output and "Nyquist" in r.output
     r = runner.invoke(app, ["compare", "--wrench", str(measured), "--speed-step", "0"])
     assert r.exit_code != 0 and "--speed-step" in r.output
+
+
+def test_a_channel_with_next_to_no_target_shows_leakage_not_an_error():
+    """A sampled target's rounding (1e-9 N beside 1 N) is no target: its channel reports leakage against the
+    largest target of its kind, not an RMS error of 1e8 %."""
+    t = np.arange(20000) / 10000.0
+    reference = np.zeros((t.size, 6))
+    reference[:, 0] = np.sin(2 * np.pi * 50 * t)
+    reference[:, 2] = 1e-9 * np.sin(2 * np.pi * 50 * t)
+    reference[:, 3] = 0.1 * np.sin(2 * np.pi * 50 * t)
+    measured = reference.copy()
+    measured[:, 2] += 0.01 * np.sin(2 * np.pi * 50 * t)
+    measured[:, 5] += 0.001 * np.sin(2 * np.pi * 50 * t)
+    cmp = compare_series(t, reference, measured, band=(10.0, 100.0), ramp=0.0)
+    assert np.isnan(cmp.rms_error_pct[2]) and np.isnan(cmp.trac[2])
+    assert cmp.leakage_pct[2] == pytest.approx(1.0, rel=1e-3)       # of the 1 N Fx
+    assert cmp.leakage_pct[5] == pytest.approx(1.0, rel=1e-3)       # of the 0.1 N m Mx
+    assert cmp.rms_error_pct[0] < 1e-9 and np.isnan(cmp.leakage_pct[0])

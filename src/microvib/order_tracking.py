@@ -36,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import legendre
 
+from .spectrum import has_target, same_kind_largest
+
 #: Fewest revolutions of the lowest order in a block for its phasor to count (fewer: NaN).
 MIN_CYCLES = 4
 _POLY_DEGREE = 2
@@ -131,12 +133,10 @@ class OrderComparison:
     achieved: np.ndarray    #: (b, h, 6) complex
 
     def _has_target(self):
-        """Where the target has the order on that channel: above 1e-6 of the largest of the same kind
-        (forces against forces, moments against moments) at that speed."""
+        """Where the target has the order on that channel: above :data:`~microvib.spectrum.NO_TARGET` of the
+        largest of the same kind (forces against forces, moments against moments) at that speed."""
         ta = np.nan_to_num(np.abs(self.target))         # a block too short to fit counts as no target
-        largest = np.concatenate([np.repeat(ta[..., :3].max(axis=2, keepdims=True), 3, axis=2),
-                                  np.repeat(ta[..., 3:].max(axis=2, keepdims=True), 3, axis=2)], axis=2)
-        return (ta > 1e-6 * largest) & np.isfinite(self.achieved), largest
+        return has_target(ta) & np.isfinite(self.achieved), same_kind_largest(ta)
 
     @property
     def amplitude_error_pct(self) -> np.ndarray:

@@ -93,9 +93,7 @@ class ToneComparison:
         frequency: a force channel's against the largest force, a moment channel's against the largest moment
         (N against N, N m against N m). NaN where the target is not zero or no channel of that kind has one."""
         ta = np.abs(self.target)
-        largest = np.empty_like(ta)
-        largest[:, :3] = ta[:, :3].max(axis=1, keepdims=True)
-        largest[:, 3:] = ta[:, 3:].max(axis=1, keepdims=True)
+        largest = same_kind_largest(ta)
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where((ta == 0) & (largest > 0), 100 * np.abs(self.achieved) / largest, np.nan)
 
@@ -169,10 +167,33 @@ def series_errors(reference, measured) -> tuple[np.ndarray, np.ndarray]:
     """
     r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
     rr, yy, ry = np.sum(r * r, axis=0), np.sum(y * y, axis=0), np.sum(r * y, axis=0)
+    has = has_target(np.sqrt(rr))
     with np.errstate(divide="ignore", invalid="ignore"):
-        rms = np.where(rr > 0, 100 * np.sqrt(np.sum((r - y) ** 2, axis=0) / rr), np.nan)
-        trac = np.where((rr > 0) & (yy > 0), ry**2 / (rr * yy), np.nan)
+        rms = np.where(has, 100 * np.sqrt(np.sum((r - y) ** 2, axis=0) / rr), np.nan)
+        trac = np.where(has & (yy > 0), ry**2 / (rr * yy), np.nan)
     return rms, trac
+
+
+#: A channel whose target is below this fraction of the largest target of its kind has none (its content is
+#: the rounding of a file or a simulation, not a wrench to make): it shows leakage, not an error.
+NO_TARGET = 1e-6
+
+
+def same_kind_largest(size) -> np.ndarray:
+    """(..., 6): each channel's largest target of the same kind, forces against forces, moments against
+    moments (any other channel count: against all)."""
+    size = np.asarray(size, dtype=float)
+    if size.shape[-1] != 6:
+        return np.repeat(size.max(axis=-1, keepdims=True), size.shape[-1], axis=-1)
+    return np.concatenate([np.repeat(size[..., :3].max(axis=-1, keepdims=True), 3, axis=-1),
+                           np.repeat(size[..., 3:].max(axis=-1, keepdims=True), 3, axis=-1)], axis=-1)
+
+
+def has_target(size) -> np.ndarray:
+    """Where a channel's target ``size`` (an amplitude or an RMS, (..., 6)) is a target: above
+    :data:`NO_TARGET` of the largest of its kind."""
+    size = np.asarray(size, dtype=float)
+    return (size > 0) & (size > NO_TARGET * same_kind_largest(size))
 
 
 def band_limited(signal, sample_rate: float, band: tuple[float, float]) -> np.ndarray:
@@ -218,6 +239,7 @@ class SeriesComparison:
     rms_error_pct: np.ndarray   #: (6,) RMS of r - y over the RMS of r, NaN where r is zero
     trac: np.ndarray            #: (6,) (r.y)^2 / (r.r y.y)
     target_rms: np.ndarray      #: (6,) RMS of r [N, N m]
+    leakage_pct: np.ndarray     #: (6,) RMS of y where r is no target, over the largest target RMS of its kind
     frequencies: np.ndarray     #: (f,) lines of the error spectrum [Hz], in the band
     error_amplitude: np.ndarray     #: (f, 6) |R - Y| as an amplitude spectrum (a sine of amplitude A shows A)
     target_amplitude: np.ndarray    #: (f, 6) |R| the same way
@@ -237,21 +259,26 @@ class SeriesComparison:
                 "max_rms_error_pct": _worst(self.rms_error_pct), "min_trac": _least(self.trac),
                 "channels": [{"channel": c, "target_rms": float(self.target_rms[i]),
                               "rms_error_pct": _none_if_nan(self.rms_error_pct[i]),
-                              "trac": _none_if_nan(self.trac[i])} for i, c in enumerate(CHANNELS)],
+                              "trac": _none_if_nan(self.trac[i]),
+                              "leakage_pct": _none_if_nan(self.leakage_pct[i])} for i, c in enumerate(CHANNELS)],
+                "max_leakage_pct": _worst(self.leakage_pct),
                 "error_spectrum": {"frequency_hz": freq.tolist(), "amplitude": err.tolist(),
                                    "units": list(UNITS)}}
 
     def table(self) -> str:
-        lines = [f"{'channel':>8} {'target RMS':>12} {'RMS error %':>12} {'TRAC':>10} {'largest error line':>26}"]
+        lines = [f"{'channel':>8} {'target RMS':>12} {'RMS error %':>12} {'TRAC':>10} {'leak %':>8} "
+                 f"{'largest error line':>26}"]
         for i, (c, u) in enumerate(zip(CHANNELS, UNITS)):
-            e, t = self.rms_error_pct[i], self.trac[i]
+            e, t, leak = self.rms_error_pct[i], self.trac[i], self.leakage_pct[i]
             k = int(np.argmax(self.error_amplitude[:, i])) if self.frequencies.size else None
             peak = (f"{self.error_amplitude[k, i]:.3g} {u} at {self.frequencies[k]:.4g} Hz" if k is not None
                     else "-")
             lines.append(f"{c:>8} {self.target_rms[i]:>10.4g} {u:<3}"[:24].ljust(24)
                          + (f"{e:>10.4g}" if np.isfinite(e) else f"{'-':>10}")
-                         + (f"{t:>11.6f}" if np.isfinite(t) else f"{'-':>11}") + f"  {peak:>24}")
-        lines.append(f"max RMS error {_worst(self.rms_error_pct):.3g} %, min TRAC {_least(self.trac):.6f} "
+                         + (f"{t:>11.6f}" if np.isfinite(t) else f"{'-':>11}")
+                         + (f"{leak:>9.4g}" if np.isfinite(leak) else f"{'-':>9}") + f"  {peak:>24}")
+        lines.append(f"max RMS error {_worst(self.rms_error_pct):.3g} %, min TRAC {_least(self.trac):.6f}, "
+                     f"max leakage {_worst(self.leakage_pct):.3g} % "
                      f"(band {self.band[0]:.4g}-{self.band[1]:.4g} Hz, window {self.window[0]:g}-{self.window[1]:g} s)")
         return "\n".join(lines)
 
@@ -279,13 +306,17 @@ def compare_series(time, reference, measured, *, band: tuple[float, float], ramp
     steady = (time >= window[0]) & (time <= window[1])
     r_band, y_band = band_limited(r, fs, band)[steady], band_limited(y, fs, band)[steady]
     rms, trac = series_errors(r_band, y_band)
+    target_rms, achieved_rms = np.sqrt(np.mean(r_band**2, axis=0)), np.sqrt(np.mean(y_band**2, axis=0))
+    largest = same_kind_largest(target_rms)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        leakage = np.where(~has_target(target_rms) & (largest > 0), 100 * achieved_rms / largest, np.nan)
     f = np.fft.rfftfreq(time.size, 1.0 / fs)
     lines = (f >= band[0]) & (f <= band[1])
     scale = 2.0 / time.size
     error = scale * np.abs(np.fft.rfft(r - y, axis=0))[lines]
     target = scale * np.abs(np.fft.rfft(r, axis=0))[lines]
-    return SeriesComparison((float(band[0]), float(band[1])), window, rms, trac,
-                            np.sqrt(np.mean(r_band**2, axis=0)), f[lines], error, target)
+    return SeriesComparison((float(band[0]), float(band[1])), window, rms, trac, target_rms, leakage, f[lines],
+                            error, target)
 
 
 def amplitude_spectrum(time, signal, window="hann"):
