@@ -46,7 +46,8 @@ def stop_reason(error: float, previous: float | None, floor: float = 0.0) -> tup
         return None
     if error <= NOISE_FLOOR_FACTOR * floor:
         return "floor", (f"the loop stalls at the floor of the measurement's noise: {error:.4g} % after "
-                         f"{previous:.4g} %, the noise {floor:.2g} % one sigma; longer drives average it down")
+                         f"{previous:.4g} %, the noise alone {floor:.2g} % (a tone's one sigma, a series' RMS); longer drives "
+                         "average it down")
     if error > previous:
         return "diverges", (f"the loop diverges: the error grew from {previous:.4g} % to {error:.4g} %; lower "
                             "the gain or identify the machine again")
