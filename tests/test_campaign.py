@@ -152,3 +152,32 @@ def test_the_series_noise_floor_is_the_rms_error_that_the_noise_alone_gives():
     rms, _ = series_errors(band_limited(reference, FS, band), band_limited(measured, FS, band))
     assert floor == pytest.approx(rms.max(), rel=0.1)
     assert series_noise_floor_pct(reference, reference, FS, band) == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_campaign_on_a_machine_driven_by_amplifier_commands(tmp_path):
+    """A design with voice coils and current amplifiers: the loop excites, calibrates the force constants,
+    plans amplifier commands on the calibrated model and meets the tolerance on a drawn rig."""
+    from importlib import resources
+
+    from microvib.config import default_model_text, load_model
+    design = tmp_path / "design.toml"
+    design.write_text(default_model_text() + "\n[actuators]\nforce_constant = [12.0, 12.0, 12.0, 12.0, 12.0, 12.0]\n"
+                      "resistance = 3.2\ninductance = 2.5e-3\namplifier = \"current\"\namplifier_gain = 2.0\n"
+                      "current_bandwidth = 3000.0\n")
+    tolerances = resources.files("microvib.data").joinpath("example_tolerances.toml")
+    runner = CliRunner()
+    rig = tmp_path / "rig.toml"
+    assert runner.invoke(app, ["rig", "draw", "--tolerances", str(tolerances), "--seed", "7", "--config",
+                               str(design), "--out", str(rig)]).exit_code == 0
+    out = tmp_path / "run"
+    r = runner.invoke(app, ["campaign", "--config", str(design), "--rig", str(rig), "--out", str(out),
+                            "--iterations", "3"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert (out / summary["final_drive"]).read_text().startswith("time,u1,u2,u3,u4,u5,u6\n")
+    assert summary["plays"][0]["max_difference_pct"] < 0.5                 # the calibrated open loop
+    assert summary["final_errors"]["max_difference_pct"] <= 0.1 or "noise" in summary["stopped"]
+    drawn = load_model(rig).simulator.actuators.force_constant
+    fitted = load_model(out / "calibrated.toml").simulator.actuators.force_constant
+    assert np.max(np.abs(fitted - drawn)) < np.max(np.abs(12.0 - drawn))    # closer to the machine than the design

@@ -40,7 +40,7 @@ from .identification import estimate_frf, random_excitation
 from .iteration import (ramped_tones, series_correction, series_noise_floor_pct, stop_reason, through_inverse,
                         tone_correction)
 from .planning import compensate_zero_order_hold, plan_exact
-from .planning.commands import force_commands
+from .planning.commands import commands_for_plan, force_commands
 from .planning.limits import check_drive_limits
 from .planning.request import raised_cosine_envelope
 from .order_tracking import compare_orders
@@ -54,6 +54,16 @@ from .wheel import RPM
 NOISE_MARGIN = 5.0
 #: The speed step of a run-up's order tracking in the report [rpm].
 ORDER_SPEED_STEP_RPM = 50.0
+
+
+def _command_level(model, s) -> np.ndarray:
+    """The excitation's RMS per leg in the drive's unit: ``excitation_level`` is leg force [N]; with
+    ``[actuators]`` it becomes the command [V] that gives that force through the design's coils and
+    amplifier, at the excitation band's geometric middle (legs held)."""
+    if model.actuators is None:
+        return np.full(6, s.excitation_level)
+    middle = float(np.sqrt(max(s.excitation_band[0], 1.0) * s.excitation_band[1]))
+    return s.excitation_level / np.abs(model.actuators.force_per_command([middle])[0])
 
 
 def _needed_duration(time, noise_pct: float, s) -> float | None:
@@ -78,7 +88,7 @@ class CampaignSettings:
     sample_rate: float = 20_000.0            #: drive and acquisition rate [Hz]
     excitation_duration: float = 4.0         #: [s], ramps included
     excitation_band: tuple = (10.0, 1000.0)  #: [Hz]
-    excitation_level: float = 0.5            #: RMS per leg [N, or V with actuators]
+    excitation_level: float = 0.5            #: RMS leg force per leg [N] (with actuators: its command)
     excitation_ramp: float = 0.2             #: [s]
     resolution: float = 5.0                  #: of the identified response [Hz]
     duration: float = 0.6                    #: of the target's first drive [s], ramps included (tones)
@@ -125,9 +135,6 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         ``progress(message)`` at each step.
     """
     model = design.simulator
-    if model.actuators is not None:
-        raise MicrovibError("campaign drives machines driven by leg forces for now (a design with [actuators] "
-                            "needs the amplifier commands of a held drive)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     s = settings
@@ -139,9 +146,9 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
 
     # 1-3: excite, play, identify
     progress(f"excite: {s.excitation_duration:g} s, {s.excitation_band[0]:g}-{s.excitation_band[1]:g} Hz, "
-             f"{s.excitation_level:g} rms per leg")
+             f"{s.excitation_level:g} N rms of leg force per leg")
     t_exc, u_exc = random_excitation(sample_rate=fs, duration=s.excitation_duration, band=s.excitation_band,
-                                     level=s.excitation_level, ramp=s.excitation_ramp, seed=0)
+                                     level=_command_level(model, s), ramp=s.excitation_ramp, seed=0)
     check_drive_limits(model, t_exc, u_exc)
     write_columns(out / "excitation.csv", columns, t_exc, u_exc)
     progress("play the excitation")
@@ -177,6 +184,9 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         true_target = through_inverse(target, time, lambda f: cal.rig.measuring_response(f, fs))
         progress(f"plan exactly on the calibrated model: {duration:g} s at {fs:g} Hz")
         plan = plan_exact(cal.model, true_target, sample_rate=fs, duration=duration, ramp=s.ramp)
+        if cal.model.actuators is not None:     # the commands that give the planned forces, the DAC's hold
+            commands, _, _ = commands_for_plan(cal.model, plan.trajectory)      # compensated on them
+            return plan.time, compensate_zero_order_hold(commands, fs)
         return plan.time, force_commands(cal.model, compensate_zero_order_hold(plan.leg_forces, fs))
     time, drive = planned(duration)
     correction = np.zeros((target.frequencies.size, 6), complex) if tones else None    # the tones' sum of steps

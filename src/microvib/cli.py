@@ -740,7 +740,8 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
              max_duration: float = typer.Option(12.0, "--max-duration", help="Longest tone drive [s]: later "
                                                 "drives are made as long as the measured noise needs, up to this."),
              excitation_duration: float = typer.Option(4.0, "--excitation-duration", help="[s]"),
-             level: float = typer.Option(0.5, "--level", help="Excitation RMS per leg [N]."),
+             level: float = typer.Option(0.5, "--level", help="Excitation RMS of leg force per leg [N]; with "
+                                         "[actuators] the commands that give it through the design's coils."),
              gain: float = typer.Option(1.0, "--gain", help="B, the correction's gain (0 < B <= 1.5).")):
     """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
 
