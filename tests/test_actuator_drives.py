@@ -153,3 +153,25 @@ def test_the_back_emf_damps_the_modes_as_the_modal_damping_ratio_says(tmp_path):
     zeta = decrement / np.sqrt(4 * np.pi**2 + decrement**2)
     assert zeta == pytest.approx(modes.damping_ratios[k], rel=0.05)
     assert modes.damping_ratios[k] > 0.1              # the back-EMF (K^2/R = 45 N s/m a leg) is the damper here
+
+
+def test_zoh_compensation_of_commands_removes_the_holds_lag(tmp_path):
+    """The DAC holds the commands: --zoh compensates the hold on them, as on leg forces. With an ideal current
+    amplifier the rig's measured 250 Hz tone at 5 kHz lags by the hold's half sample (9 deg) plus the
+    acquisition's interval mean (another 9 deg); --zoh takes the first away and leaves the second."""
+    config = actuator_model(tmp_path, "ideal current")
+    runner = CliRunner()
+    phase = {}
+    for flag in ([], ["--zoh"]):
+        drive, measured = tmp_path / f"d{len(flag)}.csv", tmp_path / f"m{len(flag)}.csv"
+        r = runner.invoke(app, ["plan", "--config", str(config), "--sample-rate", "5000", "--duration", "0.6",
+                                "--out", str(drive)] + flag)
+        assert r.exit_code == 0, r.output
+        r = runner.invoke(app, ["rig", "run", "--rig", str(config), "--drive", str(drive), "--out", str(measured)])
+        assert r.exit_code == 0, r.output
+        r = runner.invoke(app, ["compare", "--wrench", str(measured), "--json"])
+        assert r.exit_code == 0, r.output
+        phase[bool(flag)] = json.loads(r.stdout)["max_phase_error_deg"]
+    half_sample = 180.0 * 250.0 / 5000.0
+    assert phase[False] == pytest.approx(2 * half_sample, abs=0.1)
+    assert phase[True] == pytest.approx(half_sample, abs=0.1)

@@ -62,3 +62,26 @@ def test_iterate_refuses_a_diverging_step(tmp_path):
     r = runner.invoke(app, ["iterate", "--drive", str(tmp_path / "d1.npy"), "--measured", str(tmp_path / "m1.npy"),
                             "--out", str(tmp_path / "d2.npy")])
     assert r.exit_code == 2 and "diverges" in r.output and not (tmp_path / "d2.npy").exists()
+
+
+def test_plan_through_the_declared_chain_gives_the_target_as_the_chain_shows_it(tmp_path):
+    """On the example rig (plate resonance, anti-alias filter, latency), a plan on the rig's own model file
+    with --through-chain gives the measured wrench the target; without it the chain's lag and gain stay."""
+    from importlib import resources
+    rig = resources.files("microvib.data").joinpath("example_rig.toml")
+    runner = CliRunner()
+    errors = {}
+    for flag in ([], ["--through-chain"]):
+        drive, measured = tmp_path / f"d{len(flag)}.csv", tmp_path / f"m{len(flag)}.csv"
+        r = runner.invoke(app, ["plan", "--config", str(rig), "--zoh", "--duration", "0.6", "--out", str(drive)]
+                          + flag)
+        assert r.exit_code == 0, r.output
+        assert json.loads(drive.with_suffix(".json").read_text())["through_chain"] is bool(flag)
+        _play(runner, rig, drive, measured)
+        r = runner.invoke(app, ["compare", "--wrench", str(measured), "--json"])
+        assert r.exit_code == 0, r.output
+        errors[bool(flag)] = json.loads(r.stdout)
+    assert errors[False]["max_phase_error_deg"] > 5.0              # the latency and filters, uncorrected
+    assert errors[True]["max_phase_error_deg"] < 0.3 and errors[True]["max_difference_pct"] < 0.5
+    r = runner.invoke(app, ["plan", "--through-chain", "--out", str(tmp_path / "x.csv")])
+    assert r.exit_code != 0 and "[measurement]" in r.output

@@ -186,8 +186,13 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
          washout: Optional[float] = typer.Option(None, "--washout", help="Time scale of the rest-to-rest "
                                                  "correction [s] (exact method): keeps long runs from drifting; "
                                                  "changes the wrench below about 1/washout Hz. Default: the whole "
-                                                 "run.")):
-    """Plan six leg-force signals whose base wrench is the target.
+                                                 "run."),
+         through_chain: bool = typer.Option(False, "--through-chain",
+                                            help="Plan for the wrench that the model file's [measurement] chain "
+                                                 "shows as the target (its response inverted tone by tone, or "
+                                                 "line by line for a series), as campaign does: for a "
+                                                 "calibrated model file.")):
+    """Plan six leg-force signals (or amplifier commands) whose base wrench is the target.
 
     Writes DRIVE.csv (or DRIVE.npy) and, beside it, DRIVE.json with the
     model hash, target (path and hash), method, sample rate and per-leg peak
@@ -201,10 +206,27 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     _check_outputs({"--config": config, "--target": target}, out)
     loaded = load_model(config)
     tgt = _load_target(target, loaded.simulator)
+    if through_chain:
+        import numpy as np
+
+        from .config import rig_from_table
+        from .iteration import through_inverse
+        table = loaded.values.get("measurement")
+        if not table:
+            raise MicrovibError(f"--through-chain: {loaded.source} declares no [measurement] chain")
+        if not (sample_rate > 0 and duration > 0):
+            raise MicrovibError("--sample-rate and --duration must be positive")
+        chain = rig_from_table(loaded.simulator, table)
+        time = np.arange(int(round(duration * sample_rate)) + 1) / sample_rate
+        tgt = through_inverse(tgt, time, lambda f: chain.measuring_response(f, sample_rate))
+    elif loaded.values.get("measurement"):
+        typer.echo(f"note: {loaded.source} declares a [measurement] chain; --through-chain plans for the wrench "
+                   "that it shows as the target", err=True)
     typer.echo(f"planning ({method}) {duration:g} s at {sample_rate:g} Hz ...", err=True)
     with _stage_bar() as progress:
         meta = write_planned_drive(out, loaded, tgt, target_path=target, method=method, sample_rate=sample_rate,
-                                   duration=duration, ramp=ramp, zoh=zoh, washout=washout, progress=progress)
+                                   duration=duration, ramp=ramp, zoh=zoh, washout=washout, progress=progress,
+                                   notes={"through_chain": through_chain})
     from .files import sidecar
     peak = max(leg["peak_force_n"] for leg in meta["legs"])
     typer.echo(f"wrote {out} and {sidecar(out)}: {meta['samples']} samples, peak leg force {peak:.4g} N")

@@ -23,6 +23,7 @@ from ..errors import RequestError
 from ..planning import (DriveMonitor, ExactPlanStream, compensate_zero_order_hold, plan_exact,
                         plan_frequency_domain, plan_paper)
 from ..planning.commands import commands_for_plan, force_commands
+from ..planning.limits import check_drive_limits
 from ..planning.request import StageProgress
 from .output import write_json
 from .provenance import sidecar, target_provenance
@@ -35,7 +36,7 @@ PLANNERS = {"exact": plan_exact, "paper": plan_paper, "frf": plan_frequency_doma
 def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, method: str = "exact",
                         sample_rate: float = 20_000.0, duration: float = 1.0, ramp: float = 0.1,
                         zoh: bool = False, washout: float | None = None,
-                        progress: StageProgress | None = None) -> dict:
+                        progress: StageProgress | None = None, notes: dict | None = None) -> dict:
     """Plan ``target`` on ``loaded``'s model and write the drive to ``path`` with its sidecar.
 
     Parameters
@@ -59,6 +60,8 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
         Exact method only: time scale of the rest-to-rest correction. [s]
     progress : callable, optional
         ``progress(stage, done, total)``.
+    notes : dict, optional
+        More fields for the sidecar (how the target was prepared, e.g. ``through_chain``).
 
     Returns
     -------
@@ -79,8 +82,6 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
     provenance = target_provenance(target_path)
     monitor = DriveMonitor(model, getattr(target, "frequencies", None))
     coil_peaks = {}
-    if zoh and model.actuators is not None:
-        raise RequestError("zoh", "is not available yet for drives of amplifier commands ([actuators])")
     if method == "exact" and not zoh and model.actuators is None:
         stream = ExactPlanStream(model, target, sample_rate=sample_rate, duration=duration, ramp=ramp,
                                  washout=washout, progress=progress)
@@ -93,6 +94,9 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
         if model.actuators is not None:  # the commands that give the planned forces (force rate from its spline)
             monitor.update(result.trajectory)
             commands, currents, voltages = commands_for_plan(model, result.trajectory)
+            if zoh:                      # the DAC holds the commands: compensated on them, limits on what is held
+                commands = compensate_zero_order_hold(commands, sample_rate)
+                check_drive_limits(model, result.time, commands)
             write_columns(path, COMMAND_COLUMNS, result.time, commands)
             coil_peaks = {"peak_command_v": np.max(np.abs(commands), axis=0), "peak_current_a":
                           np.max(np.abs(currents), axis=0), "peak_voltage_v": np.max(np.abs(voltages), axis=0)}
@@ -109,7 +113,7 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
         "reconstruction": "quintic interpolating spline between samples" if not zoh else "zero-order hold",
         "legs": [leg | {k: float(v[i]) for k, v in coil_peaks.items()} for i, leg in enumerate(monitor.summary())],
         "drive_kind": "amplifier commands [V]" if model.actuators is not None else "leg forces [N]",
-        "diagnostics": diagnostics,
+        "diagnostics": diagnostics, **(notes or {}),
     }
     try:
         write_json(sidecar(path), meta)
