@@ -157,8 +157,9 @@ def test_the_back_emf_damps_the_modes_as_the_modal_damping_ratio_says(tmp_path):
 
 def test_zoh_compensation_of_commands_removes_the_holds_lag(tmp_path):
     """The DAC holds the commands: --zoh compensates the hold on them, as on leg forces. With an ideal current
-    amplifier the rig's measured 250 Hz tone at 5 kHz lags by the hold's half sample (9 deg) plus the
-    acquisition's interval mean (another 9 deg); --zoh takes the first away and leaves the second."""
+    amplifier the force is the held staircase itself, and a rig without an anti-alias filter samples it at
+    the end of each step: the measured 250 Hz tone at 5 kHz lags a whole sample (18 deg), the hold's
+    fundamental half of it; --zoh takes that half away and leaves the sampler's (9 deg)."""
     config = actuator_model(tmp_path, "ideal current")
     runner = CliRunner()
     phase = {}
