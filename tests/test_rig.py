@@ -173,3 +173,33 @@ def test_the_noise_of_a_play_changes_with_the_drive_but_not_for_the_same_drive(t
                                    "--out", str(tmp_path / f"{name}_m.npy")]).exit_code == 0
     seeds = [json.loads((tmp_path / f"{n}_m.json").read_text())["noise_seed"] for n in "ab"]
     assert seeds[0] != seeds[1]
+
+
+def test_rig_draw_moves_the_centroid_and_the_chains_resonance_when_the_tolerances_ask(tmp_path, paper_model):
+    """platform_com, natural_frequency and damping_ratio (also the calibration's priors) are drawn after the
+    other keys, so a file without them draws the same machine as before."""
+    from importlib import resources
+
+    from microvib.config import load_rig
+    base = resources.files("microvib.data").joinpath("example_tolerances.toml").read_text()
+    more = base.replace("sensitivity = 0.01 ", "sensitivity = 0.01\nplatform_com = 2e-3\n"
+                        "natural_frequency = 0.1\ndamping_ratio = 0.5\n", 1)
+    assert more != base
+    (tmp_path / "base.toml").write_text(base)
+    (tmp_path / "more.toml").write_text(more)
+    runner = CliRunner()
+    for name in ("base", "more"):
+        r = runner.invoke(app, ["rig", "draw", "--tolerances", str(tmp_path / f"{name}.toml"), "--seed", "5",
+                                "--out", str(tmp_path / f"rig_{name}.toml")])
+        assert r.exit_code == 0, r.output
+    a, b = (load_rig(tmp_path / f"rig_{n}.toml").rig for n in ("base", "more"))
+    np.testing.assert_array_equal(a.machine.base_joints, b.machine.base_joints)      # the same draws before
+    np.testing.assert_array_equal(a.sensitivity_error, b.sensitivity_error)
+    np.testing.assert_allclose(np.linalg.norm(b.machine.platform_com - paper_model.platform_com), 2e-3, rtol=1e-9)
+    assert np.all(a.machine.platform_com == paper_model.platform_com)
+    assert 0 < abs(np.mean(b.natural_frequency) / 3000.0 - 1) <= 0.1
+    assert 0 < abs(np.mean(b.damping_ratio) / 0.05 - 1) <= 0.5
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[tolerances]\nnatural_frequency = 0.1\n")
+    r = runner.invoke(app, ["rig", "draw", "--tolerances", str(bad), "--seed", "1", "--out", str(tmp_path / "x.toml")])
+    assert r.exit_code != 0 and "tolerances.natural_frequency" in r.output

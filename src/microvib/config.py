@@ -569,6 +569,9 @@ TOLERANCE_KEYS = {
     "force_gain": ("relative", "each leg's actual over commanded force (with [actuators]: its force constant), "
                                "uniform within 1 +- this"),
     "sensitivity": ("relative", "each measured channel's gain error, uniform within +- this"),
+    "platform_com": ("m", "the platform's centroid moved this far, in a random direction"),
+    "natural_frequency": ("relative", "the measuring chain's sensor resonance, uniform within +- this"),
+    "damping_ratio": ("relative", "the sensor resonance's damping ratio, uniform within +- this"),
 }
 
 
@@ -584,8 +587,9 @@ def read_tolerances(path) -> tuple[dict, dict]:
         _refuse_unknown(tol, TOLERANCE_KEYS, "tolerances")
         t = {k: _number("tolerances", k, v) for k, v in tol.items()}
         for key, value in t.items():
-            if value < 0 or (TOLERANCE_KEYS[key][0] == "relative" and value >= 0.5):
-                raise ModelError(f"tolerances.{key}", f"must be >= 0 (and below 0.5 if relative), got {value!r}")
+            if value < 0 or (TOLERANCE_KEYS[key][0] == "relative" and value >= 1.0):
+                raise ModelError(f"tolerances.{key}", f"must be >= 0 (and below 1 if relative: the drawn value "
+                                                      f"stays positive), got {value!r}")
     except ModelError as exc:
         raise exc.with_source(source) from None
     return t, values
@@ -639,13 +643,25 @@ def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
     damping = sim.damping + rng.uniform(0, 1) * t.get("damping", 0.0)
     given = measurement.get("sensitivity", 0.0)
     measurement["sensitivity"] = (np.broadcast_to(np.asarray(given, dtype=float), (channels,)) + sensitivity).tolist()
+    # drawn last, and only when asked for, so that the draws above are those of files without these keys
+    com = sim.platform_com
+    if "platform_com" in t:
+        d = rng.normal(size=3)
+        com = com + t["platform_com"] * d / np.linalg.norm(d)
+    for key in ("natural_frequency", "damping_ratio"):
+        if key in t:
+            if key not in measurement:
+                raise ModelError(f"tolerances.{key}", f"the [measurement] table declares no {key} to vary",
+                                 source)
+            measurement[key] = float(measurement[key]) * (1 + spread(key))
     coils = sim.actuators
     gain_of = ({"force_gain": gains} if coils is None        # a force drive: the legs' gains
                else {"actuators": dataclasses.replace(coils, force_constant=coils.force_constant * gains)})
     try:                                   # the drawn machine must itself be a valid model
         drawn_machine = sim.replace(
             base_joints=base, platform_joints=top - top.mean(axis=0), platform_origin=top.mean(axis=0),
-            platform_mass=platform_mass, platform_inertia=0.5 * (inertia + inertia.T), upper_mass=sim.upper_mass * leg,
+            platform_mass=platform_mass, platform_com=com, platform_inertia=0.5 * (inertia + inertia.T),
+            upper_mass=sim.upper_mass * leg,
             lower_mass=sim.lower_mass * leg, stiffness=stiffness, damping=damping, **gain_of)
     except ModelError as exc:
         raise ModelError("tolerances", f"the drawn machine is not a valid model ({exc}): tolerances too wide?",
