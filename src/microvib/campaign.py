@@ -246,7 +246,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         if done:
             stop = f"the tolerance is met after {k} plays"
             break
-        longer = tones and _needed_duration(time, floor, s) if k < s.iterations else None
+        longer = _needed_duration(time, floor, s) if tones and k < s.iterations else None
         if not longer:
             previous = plays[-2]["max_vector_error_pct" if tones else "rms_error_pct"] if len(plays) > 1 else None
             reason = stop_reason(error, previous, floor)

@@ -20,7 +20,7 @@ import numpy as np
 
 from .errors import RequestError
 from .planning.request import raised_cosine_envelope
-from .spectrum import band_limited, extract_tones, series_errors
+from .spectrum import band_limited, extract_tones, has_target, series_errors
 from .targets import SampledTarget, ToneTable
 
 
@@ -35,8 +35,9 @@ def stop_reason(error: float, previous: float | None, floor: float = 0.0) -> tup
 
     Returns None to go on, or ``(kind, message)`` with ``kind``:
 
-    * ``"floor"``: the error did not fall by a tenth and lies within :data:`NOISE_FLOOR_FACTOR` standard
-      deviations ``floor`` of the measurement's noise: the noise, not the drive, holds it up;
+    * ``"floor"``: the error did not fall by a tenth and lies within :data:`NOISE_FLOOR_FACTOR` times
+      ``floor``, the measurement's noise (a tone's one standard deviation, a series' RMS): the noise, not the
+      drive, holds it up;
     * ``"diverges"``: it grew, above the noise floor;
     * ``"stalls"``: it fell by less than a tenth (:data:`STALL_RATIO`), above the noise floor.
 
@@ -46,8 +47,8 @@ def stop_reason(error: float, previous: float | None, floor: float = 0.0) -> tup
         return None
     if error <= NOISE_FLOOR_FACTOR * floor:
         return "floor", (f"the loop stalls at the floor of the measurement's noise: {error:.4g} % after "
-                         f"{previous:.4g} %, the noise alone {floor:.2g} % (a tone's one sigma, a series' RMS); longer drives "
-                         "average it down")
+                         f"{previous:.4g} %, the noise alone {floor:.2g} % (a tone's one sigma, a series' RMS); "
+                         "longer drives average it down")
     if error > previous:
         return "diverges", (f"the loop diverges: the error grew from {previous:.4g} % to {error:.4g} %; lower "
                             "the gain or identify the machine again")
@@ -66,10 +67,11 @@ def series_noise_floor_pct(reference, measured, sample_rate: float, band: tuple[
     f = np.fft.rfftfreq(r.shape[0], 1.0 / sample_rate)
     R, Y = np.fft.rfft(r, axis=0), np.fft.rfft(y, axis=0)
     lines = (f >= band[0]) & (f <= band[1])
+    targets = has_target(np.sqrt(np.sum(np.abs(R[lines]) ** 2, axis=0)))     # the channels with an error
     worst = 0.0
     for c in range(r.shape[1]):
         power = np.abs(R[lines, c]) ** 2
-        if not np.any(power > 0):
+        if not targets[c]:
             continue
         empty = power < quiet**2 * power.max()
         if np.count_nonzero(empty) < 10:
