@@ -176,3 +176,15 @@ def test_zoh_compensation_of_commands_removes_the_holds_lag(tmp_path):
     half_sample = 180.0 * 250.0 / 5000.0
     assert phase[False] == pytest.approx(2 * half_sample, abs=0.1)
     assert phase[True] == pytest.approx(half_sample, abs=0.1)
+
+
+def test_a_rig_refuses_an_integration_step_its_current_loop_cannot_take(tmp_path):
+    """A 3 kHz current loop played at 5 kHz without oversampling: RK4 would step w_c h = 3.8 past its
+    stability (2.78) and blow up deep in the compiled loop; the rig names the field and what would do."""
+    from microvib.errors import ModelError
+    model = load_model(actuator_model(tmp_path, "current with bandwidth")).simulator
+    t = np.arange(501) / 5000.0
+    u = 0.01 * np.sin(2 * np.pi * 50 * t)[:, None] * np.ones(6)
+    with pytest.raises(ModelError, match=r"measurement\.oversampling.*at least 2"):
+        VirtualRig(model, oversampling=1).play(t, u)
+    assert np.all(np.isfinite(VirtualRig(model, oversampling=2).play(t, u)))

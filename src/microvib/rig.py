@@ -43,6 +43,7 @@ from typing import Protocol
 import numpy as np
 
 from . import compiled
+from .errors import ModelError
 from .measurement import MeasurementChain
 from .model import Simulator
 from .plate import ForcePlate
@@ -90,6 +91,10 @@ class Player(Protocol):
     """
 
     def play(self, time: np.ndarray, drive: np.ndarray) -> np.ndarray: ...
+
+
+#: The largest step, over the coils' electrical time constant, that the rig integrates them with (RK4: 2.78).
+RK4_COIL_LIMIT = 2.5
 
 
 @dataclass
@@ -205,6 +210,25 @@ class VirtualRig:
         limit = coils.max_voltage if coils.amplifier == "voltage" else coils.max_current
         return None if limit is None else limit / coils.amplifier_gain
 
+    def _check_coil_step(self, step: float) -> None:
+        """Refuse an integration step the coils' electrics cannot take: classical RK4 on ``di/dt = -i / tau``
+        is stable for ``step / tau`` up to 2.78; past about 2.5 it is neither stable nor accurate."""
+        coils = self.machine.actuators
+        if coils is None:
+            return
+        if coils.amplifier == "current":
+            if coils.current_bandwidth is None:
+                return
+            rate, what = 2 * np.pi * coils.current_bandwidth, f"current loop of {coils.current_bandwidth:g} Hz"
+        else:
+            rate = float(np.max(np.asarray(coils.resistance) / np.asarray(coils.inductance)))
+            what = f"coils' R/L of {rate:.4g} 1/s"
+        if rate * step > RK4_COIL_LIMIT:
+            needed = int(np.ceil(rate * step * self.oversampling / RK4_COIL_LIMIT))
+            raise ModelError("measurement.oversampling", f"{self.oversampling} is too few for the {what} at this "
+                                                         f"drive rate (the integration step would be {step:.3g} s); "
+                                                         f"give at least {needed}")
+
     def _chains(self, sample_rate: float):
         analog = MeasurementChain(self.channels, sample_rate * self.oversampling,
                                   sensitivity_error=self.sensitivity_error, cross_talk=self.cross_talk,
@@ -230,11 +254,12 @@ class VirtualRig:
         state, carry, runs, last = np.zeros(12), compiled.FixedStepState(), None, None
         m = int(self.oversampling)
         if m < 1:
-            raise ValueError(f"oversampling must be a whole number >= 1, got {self.oversampling!r}")
+            raise ModelError("measurement.oversampling", f"must be a whole number >= 1, got {self.oversampling!r}")
         for time, drive in blocks:
             time, drive = np.asarray(time, dtype=float), np.asarray(drive, dtype=float)
             if runs is None:
                 dt = float(time[1] - time[0])
+                self._check_coil_step(dt / m)
                 analog, digital = self._chains(1.0 / dt)
                 runs = analog.start(), digital.start()
             drive = drive * np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
