@@ -181,3 +181,28 @@ def test_campaign_on_a_machine_driven_by_amplifier_commands(tmp_path):
     drawn = load_model(rig).simulator.actuators.force_constant
     fitted = load_model(out / "calibrated.toml").simulator.actuators.force_constant
     assert np.max(np.abs(fitted - drawn)) < np.max(np.abs(12.0 - drawn))    # closer to the machine than the design
+
+
+@pytest.mark.slow
+def test_a_run_up_campaign_reports_what_compare_reports_of_its_best_play(tmp_path):
+    """The campaign's final series errors and order tracking are those `compare` gives of the kept play."""
+    from importlib import resources
+    text = resources.files("microvib.data").joinpath("ithaco_e_wheel_run_up.toml").read_text()
+    wheel = tmp_path / "run_up.toml"
+    wheel.write_text(text.replace("duration = 20.0", "duration = 3.0"))
+    out = tmp_path / "run"
+    r = CliRunner().invoke(app, ["campaign", "--out", str(out), "--target", str(wheel), "--iterations", "1"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    orders = summary["final_order_tracking"]
+    assert 0 < orders["max_abs_amplitude_error_pct"] < 2.0            # the calibrated open loop, order by order
+    measured = out / summary["final_measured"]
+    measured.with_suffix(".json").write_text(json.dumps({"ramp_s": summary["settings"]["ramp"]}))
+    band = [str(b) for b in summary["final_errors"]["band_hz"]]
+    r = CliRunner().invoke(app, ["compare", "--wrench", str(measured), "--target", str(wheel), "--json",
+                                 "--band", *band])
+    assert r.exit_code == 0, r.output
+    compared = json.loads(r.stdout)
+    assert compared["max_rms_error_pct"] == pytest.approx(summary["final_errors"]["max_rms_error_pct"], rel=1e-9)
+    assert compared["order_tracking"]["max_abs_amplitude_error_pct"] == pytest.approx(
+        orders["max_abs_amplitude_error_pct"], rel=1e-9)

@@ -39,12 +39,12 @@ from .files import atomic_output, drive_columns, write_columns, write_json, writ
 from .identification import estimate_frf, random_excitation
 from .iteration import (ramped_tones, series_correction, series_noise_floor_pct, stop_reason, through_inverse,
                         tone_correction)
-from .planning import compensate_zero_order_hold, plan_exact
+from .planning import PlanRequest, compensate_zero_order_hold, plan_exact
 from .planning.commands import commands_for_plan, force_commands
 from .planning.limits import check_drive_limits
 from .planning.request import raised_cosine_envelope
-from .order_tracking import compare_orders
-from .spectrum import band_limited, compare_series, compare_tones, content_band, series_errors
+from .order_tracking import compare_run_up
+from .spectrum import compare_series, compare_tones, content_band
 from .targets import CHANNELS, ToneTable
 from .wheel import RPM
 
@@ -113,11 +113,17 @@ class RigPlayer:
         return dataclasses.replace(self.rig, seed=seed).play(time, drive)
 
 
-def _tone_errors(target: ToneTable, time, measured, ramp) -> dict:
-    c = compare_tones(target, time, measured, ramp=ramp)
+def _tone_errors(c) -> dict:
+    """A play's entry from its :class:`~microvib.spectrum.ToneComparison`."""
     s = c.summary()
     return {"max_difference_pct": s["max_difference_pct"], "max_phase_error_deg": s["max_phase_error_deg"],
-            "max_vector_error_pct": float(np.nanmax(c.vector_error_pct)), "max_leakage_pct": s["max_leakage_pct"]}
+            "max_vector_error_pct": s["max_vector_error_pct"], "max_leakage_pct": s["max_leakage_pct"]}
+
+
+def _series_errors(c) -> dict:
+    """A play's entry from its :class:`~microvib.spectrum.SeriesComparison`."""
+    return {"rms_error_pct": float(np.nanmax(c.rms_error_pct)), "rms_error_pct_per_channel": c.rms_error_pct.tolist(),
+            "trac_min": float(np.nanmin(c.trac)), "trac_per_channel": c.trac.tolist()}
 
 
 def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: dict | None = None,
@@ -180,7 +186,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
 
     def planned(duration):
         """The exact plan on the calibrated model for what the calibrated chain shows as the target."""
-        time = np.arange(int(round(duration * fs)) + 1) / fs
+        time = PlanRequest(fs, duration, s.ramp).time_grid()
         true_target = through_inverse(target, time, lambda f: cal.rig.measuring_response(f, fs))
         progress(f"plan exactly on the calibrated model: {duration:g} s at {fs:g} Hz")
         plan = plan_exact(cal.model, true_target, sample_rate=fs, duration=duration, ramp=s.ramp)
@@ -193,14 +199,12 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     # what the plan makes the measurement show: the target under the plan's ramps; errors over the steady part
     reference = None if tones else target.wrench(time) * raised_cosine_envelope(time - time[0], time[-1] - time[0],
                                                                                 s.ramp)[:, None]
-    steady = (time >= time[0] + s.ramp) & (time <= time[-1] - s.ramp)
     band = None
     if not tones:       # corrected and measured where the target has content and the response was identified
-        content = content_band(reference, fs)
-        band = (max(content[0], s.excitation_band[0]), min(content[1], s.excitation_band[1], 0.45 * fs))
-        if band[0] >= band[1]:
-            raise MicrovibError(f"the target's content ({content[0]:g}-{content[1]:g} Hz) lies outside the "
-                                f"identified band {s.excitation_band[0]:g}-{s.excitation_band[1]:g} Hz")
+        try:
+            band = content_band(reference, fs, within=(s.excitation_band[0], min(s.excitation_band[1], 0.45 * fs)))
+        except ValueError as exc:
+            raise MicrovibError(f"{exc}, the identified band") from None
 
     def response_at(f):
         return cal.rig.response(f, fs)
@@ -221,7 +225,8 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         entry = {"drive": name, "measured": f"measured_{k}.csv", "duration_s": float(time[-1] - time[0]),
                  "peak_drive": np.max(np.abs(drive), axis=0).tolist()}
         if tones:
-            entry.update(_tone_errors(target, time, measured, s.ramp))
+            comparison = compare_tones(target, time, measured, ramp=s.ramp)
+            entry.update(_tone_errors(comparison))
             step = tone_correction(target, time, drive, measured, tone_response, ramp=s.ramp, gain=s.gain)
             entry["noise_floor_pct"] = step.noise_floor_pct
             error, floor = entry["max_vector_error_pct"], step.noise_floor_pct
@@ -229,10 +234,8 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
             progress(f"  amplitude {entry['max_difference_pct']:.3g} %, phase {entry['max_phase_error_deg']:.3g} deg"
                      f" (largest over tones and channels; noise {floor:.2g} % on the weakest tone)")
         else:
-            rms, trac = series_errors(band_limited(reference, fs, band)[steady],
-                                      band_limited(measured, fs, band)[steady])
-            entry.update({"rms_error_pct": float(np.nanmax(rms)), "rms_error_pct_per_channel": rms.tolist(),
-                          "trac_min": float(np.nanmin(trac)), "trac_per_channel": trac.tolist()})
+            comparison = compare_series(time, reference, measured, band=band, ramp=s.ramp)
+            entry.update(_series_errors(comparison))
             step = series_correction(time, drive, measured, reference, response_at, band=band, gain=s.gain)
             floor = series_noise_floor_pct(reference, measured, fs, band)
             error, entry["noise_floor_pct"] = entry["rms_error_pct"], floor
@@ -241,8 +244,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
                      f"{floor:.2g} %)")
         plays.append(entry)
         if best is None or error < best[0]:
-            best = (error, k)
-            best_record = (time, measured, reference)
+            best = (error, k, comparison, time, reference, measured)
         if done:
             stop = f"the tolerance is met after {k} plays"
             break
@@ -268,7 +270,14 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
             drive = drive + ramped_tones(target.frequencies, correction, time, s.ramp)
         else:
             drive = step.drive
-    final = _final_comparison(target, best_record, band, s) if best else None
+    final = None
+    if best is not None:                # the best play's errors, and a run-up's orders against speed
+        orders = None
+        if hasattr(target, "speed") and target.speed.duration > 0:
+            t, reference_best, measured_best = best[3:]
+            orders = compare_run_up(target, t, reference_best, measured_best, ramp=s.ramp,
+                                    speed_step=ORDER_SPEED_STEP_RPM * RPM)
+        final = (best[2], orders)
     summary = {
         "kind": "microvib campaign", "design": design.source, "design_sha256": design.sha256,
         "settings": dataclasses.asdict(s), "target_kind": "tones" if tones else "time series",
@@ -287,23 +296,6 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     write_text(out / "report.html", _report(summary, cal, design_rig, frf, fs, model, final))
     progress(f"{stop}; wrote {out / 'summary.json'} and {out / 'report.html'}")
     return summary
-
-
-def _final_comparison(target, record, band, s):
-    """``(comparison, order comparison or None)`` of the best play: Table 5 for tones; RMS, TRAC and the error
-    spectrum for a series; and for a wheel run-up each order's error against speed."""
-    time, measured, reference = record
-    if isinstance(target, ToneTable):
-        return compare_tones(target, time, measured, ramp=s.ramp), None
-    series = compare_series(time, reference, measured, band=band, ramp=s.ramp)
-    if not (hasattr(target, "speed") and target.speed.duration > 0):
-        return series, None
-    steady = (time >= time[0] + s.ramp) & (time <= time[-1] - s.ramp)
-    orders = sorted({float(h) for hm in target.channels.values() for h, c in zip(hm.orders, hm.coefficients)
-                     if c != 0})
-    t = time[steady]
-    return series, compare_orders(t, reference[steady], measured[steady], target.speed.angle(t),
-                                  target.speed.speed(t), orders, speed_step=ORDER_SPEED_STEP_RPM * RPM)
 
 
 def _report(summary: dict, cal, design_rig, frf, fs: float, model, final=None) -> str:

@@ -207,17 +207,14 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     loaded = load_model(config)
     tgt = _load_target(target, loaded.simulator)
     if through_chain:
-        import numpy as np
-
         from .config import rig_from_table
         from .iteration import through_inverse
+        from .planning import PlanRequest
         table = loaded.values.get("measurement")
         if not table:
             raise MicrovibError(f"--through-chain: {loaded.source} declares no [measurement] chain")
-        if not (sample_rate > 0 and duration > 0):
-            raise MicrovibError("--sample-rate and --duration must be positive")
         chain = rig_from_table(loaded.simulator, table)
-        time = np.arange(int(round(duration * sample_rate)) + 1) / sample_rate
+        time = PlanRequest(sample_rate, duration, ramp).time_grid()
         tgt = through_inverse(tgt, time, lambda f: chain.measuring_response(f, sample_rate))
     elif loaded.values.get("measurement"):
         typer.echo(f"note: {loaded.source} declares a [measurement] chain; --through-chain plans for the wrench "
@@ -379,7 +376,7 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
 
     from .config import load_model
     from .files import check_outputs, compared_target, read_wrench, wrench_provenance_chain, write_bytes
-    from .order_tracking import compare_orders
+    from .order_tracking import compare_run_up
     from .planning.request import raised_cosine_envelope
     from .spectrum import compare_series, compare_tones, content_band
     from .targets import CHANNELS, ToneTable
@@ -390,7 +387,7 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
     meta = wrench_provenance_chain(wrench)
     target = compared_target(wrench, target, meta)
     tgt = _load_target(target, model)
-    if isinstance(tgt, WheelModel) and (tgt.speed.duration <= 0 or tgt.speed.start == tgt.speed.end):
+    if isinstance(tgt, WheelModel) and not tgt.is_run_up:
         try:
             tgt = wheel_tone_table(tgt)
         except ValueError as exc:
@@ -433,23 +430,16 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
     if isinstance(tgt, WheelModel):
         if not (math.isfinite(speed_step) and speed_step > 0):
             raise MicrovibError(f"--speed-step must be a speed step in rpm > 0, got {speed_step!r}")
-        steady = (time >= time[0] + ramp) & (time <= time[-1] - ramp)
-        numbers = sorted({float(h) for hm in tgt.channels.values() for h, c in zip(hm.orders, hm.coefficients)
-                          if c != 0})
-        if not numbers:
-            raise MicrovibError(f"{target}: the wheel has no harmonics with a non-zero coefficient")
-        t = time[steady]
-        orders = compare_orders(t, reference[steady], values[steady], tgt.speed.angle(t), tgt.speed.speed(t),
-                                numbers, speed_step=speed_step * RPM)
+        try:
+            orders = compare_run_up(tgt, time, reference, values, ramp=ramp, speed_step=speed_step * RPM)
+        except ValueError as exc:
+            raise MicrovibError(f"{target}: {exc}") from None
     if plot is not None:
         from .plots import order_tracking_figure, png_bytes, series_error_figure
-        images = [png_bytes(series_error_figure(series))]
-        if orders is not None:
-            images.append(png_bytes(order_tracking_figure(orders)))
-        write_bytes(plot, images[0])
+        write_bytes(plot, png_bytes(series_error_figure(series)))
         if orders is not None:
             orders_plot = plot.with_name(plot.stem + "_orders" + plot.suffix)
-            write_bytes(orders_plot, images[1])
+            write_bytes(orders_plot, png_bytes(order_tracking_figure(orders)))
     if as_json:
         summary = series.summary()
         if orders is not None:
@@ -848,9 +838,10 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     each channel's RMS error and TRAC, with the error spectrum in the
     sidecar) and records it in the new drive's sidecar; refuses a step whose
     error grew since the last one (the loop diverges, or stalls at the noise
-    floor: within four standard deviations of the measurement's noise), notes
-    a step that gained less than a tenth, and refuses any drive beyond the limits. Without --frf the response is the
-    model's, through the measuring chain its file declares.
+    floor: within four times the measurement's noise), notes a step that
+    gained less than a tenth, and refuses any drive beyond the limits.
+    Without --frf the response is the model's, through the measuring chain
+    its file declares.
     """
     import numpy as np
 
@@ -858,8 +849,8 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     from .files import check_outputs, compared_target, drive_columns, read_played, read_sidecar, sidecar, write_columns
     from .iteration import frf_tone_response, series_correction, series_noise_floor_pct, stop_reason, tone_correction
     from .planning.limits import check_drive_limits
-    from .spectrum import content_band
     from .planning.request import raised_cosine_envelope
+    from .spectrum import content_band
     from .targets import CHANNELS, ToneTable
     from .wheel import WheelModel, wheel_tone_table
 
@@ -906,26 +897,27 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
         envelope = raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None]
         reference = tgt.wrench(time) * envelope
         if band is None:       # where the target has content and the response is known
-            content = content_band(reference, fs)
-            band = (max(known[0], content[0], 1.0 / (time[-1] - time[0])), min(known[1], content[1], 0.45 * fs))
-            if band[0] >= band[1]:
-                raise MicrovibError(f"the target's content ({content[0]:g}-{content[1]:g} Hz) lies outside the "
-                                    f"response's {known[0]:g}-{known[1]:g} Hz: give --band")
+            try:
+                band = content_band(reference, fs, within=(max(known[0], 1.0 / (time[-1] - time[0])),
+                                                           min(known[1], 0.45 * fs)))
+            except ValueError as exc:
+                raise MicrovibError(f"{exc}, where the response is known: give --band") from None
         lo, hi = band
         step = series_correction(time, d, y, reference, response_at, band=(lo, hi), gain=gain, rcond=rcond)
         f, spectrum = step.error_spectrum
         keep = np.nonzero((f >= lo) & (f <= hi))[0]
         keep = keep[:: max(1, keep.size // 400)]
         error, floor = step.max_rms_error_pct, series_noise_floor_pct(reference, y, fs, (lo, hi))
-        record = {"max_error_pct_before": error, "noise_floor_pct": floor, "rms_error_pct_before": step.rms_error_pct.tolist(),
-                  "trac_before": step.trac.tolist(), "band_hz": [lo, hi],
+        record = {"max_error_pct_before": error, "noise_floor_pct": floor,
+                  "rms_error_pct_before": step.rms_error_pct.tolist(), "trac_before": step.trac.tolist(),
+                  "band_hz": [lo, hi],
                   "error_spectrum": {"frequency_hz": f[keep].tolist(), "amplitude": spectrum[keep].tolist()}}
         report = ("error before the step: RMS " + ", ".join(f"{c} {e:.3g} %" for c, e in zip(CHANNELS,
                                                                                            step.rms_error_pct))
                   + "; TRAC " + ", ".join(f"{t:.6f}" for t in step.trac))
     reason = stop_reason(error, previous, floor)
     if reason is not None and (reason[0] == "diverges" or (reason[0] == "floor" and error > previous)):
-        raise MicrovibError(reason[1].replace("the gain", "--gain"))     # a step from a worse drive: refused
+        raise MicrovibError(reason[1])                  # a step from a worse drive: refused
     if reason is not None:
         typer.echo(f"note: {reason[1]}", err=True)
     check_drive_limits(model, time, step.drive)

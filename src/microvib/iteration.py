@@ -51,7 +51,7 @@ def stop_reason(error: float, previous: float | None, floor: float = 0.0) -> tup
                          "longer drives average it down")
     if error > previous:
         return "diverges", (f"the loop diverges: the error grew from {previous:.4g} % to {error:.4g} %; lower "
-                            "the gain or identify the machine again")
+                            "the gain (--gain) or identify the machine again")
     return "stalls", f"the loop stalls at {error:.4g} % (from {previous:.4g} %), above the measurement's noise"
 
 

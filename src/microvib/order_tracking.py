@@ -214,3 +214,17 @@ def compare_orders(time, reference, measured, angle, speed, orders, *, speed_ste
     target = track_orders(time, reference, angle, speed, orders, speed_step=speed_step)
     achieved = track_orders(time, measured, angle, speed, orders, speed_step=speed_step)
     return OrderComparison(target.speed, target.orders, target.phasors, achieved.phasors)
+
+
+def compare_run_up(wheel, time, reference, measured, *, ramp: float, speed_step: float) -> OrderComparison:
+    """A wheel run-up's orders (:attr:`~microvib.wheel.WheelModel.harmonic_orders`) in ``reference`` and
+    ``measured`` (n, 6) at ``time``, over the steady part (``ramp`` [s] left out at each end), blocks of
+    ``speed_step`` [rad/s]. Raises ValueError for a wheel without harmonics."""
+    orders = wheel.harmonic_orders
+    if not orders:
+        raise ValueError("the wheel has no harmonics with a non-zero coefficient")
+    time = np.asarray(time, dtype=float)
+    steady = (time >= time[0] + ramp) & (time <= time[-1] - ramp)
+    t = time[steady]
+    return compare_orders(t, np.asarray(reference)[steady], np.asarray(measured)[steady], wheel.speed.angle(t),
+                          wheel.speed.speed(t), orders, speed_step=speed_step)

@@ -210,20 +210,27 @@ def band_limited(signal, sample_rate: float, band: tuple[float, float]) -> np.nd
 
 
 
-def content_band(reference, sample_rate: float, fraction: float = 1e-8) -> tuple[float, float]:
+def content_band(reference, sample_rate: float, fraction: float = 1e-8,
+                 within: tuple[float, float] | None = None) -> tuple[float, float]:
     """The band ``(lo, hi)`` [Hz] that holds all but ``fraction`` of ``reference``'s energy (n, c).
 
     The default leaves out at most 1e-8 of the energy, so the target left outside moves an RMS error by at
-    most 0.01 %: the band a time series is compared in when none is given.
+    most 0.01 %: the band a time series is compared in when none is given. With ``within`` (lo, hi) the band
+    is cut to it (where a response is known); ValueError if nothing is left.
     """
     R = np.abs(np.fft.rfft(np.asarray(reference, dtype=float), axis=0)) ** 2
     energy = np.cumsum(R.sum(axis=1))
     if energy[-1] <= 0:
         raise ValueError("the reference is zero: it has no band")
     f = np.fft.rfftfreq(np.shape(reference)[0], 1.0 / sample_rate)
-    lo = f[np.searchsorted(energy, 0.5 * fraction * energy[-1])]
-    hi = f[min(np.searchsorted(energy, (1 - 0.5 * fraction) * energy[-1]), f.size - 1)]
-    return float(lo), float(hi)
+    lo = float(f[np.searchsorted(energy, 0.5 * fraction * energy[-1])])
+    hi = float(f[min(np.searchsorted(energy, (1 - 0.5 * fraction) * energy[-1]), f.size - 1)])
+    if within is None:
+        return lo, hi
+    cut = (max(lo, float(within[0])), min(hi, float(within[1])))
+    if cut[0] >= cut[1]:
+        raise ValueError(f"the target's content ({lo:g}-{hi:g} Hz) lies outside {within[0]:g}-{within[1]:g} Hz")
+    return cut
 
 
 @dataclass(frozen=True)

@@ -129,6 +129,17 @@ class WheelModel:
         return np.concatenate([force, moment], axis=1)
 
     @property
+    def harmonic_orders(self) -> list[float]:
+        """The harmonic numbers with a non-zero coefficient on some channel, ascending."""
+        return sorted({float(h) for hm in self.channels.values() for h, c in zip(hm.orders, hm.coefficients)
+                       if c != 0})
+
+    @property
+    def is_run_up(self) -> bool:
+        """Whether the speed changes over the profile (a run-up has no fixed tones)."""
+        return self.speed.duration > 0 and self.speed.start != self.speed.end
+
+    @property
     def max_frequency(self) -> float:
         """Highest tone frequency over the speed profile. [Hz]"""
         orders = [np.max(np.abs(h.orders)) for h in self.channels.values() if h.orders.size]
@@ -142,7 +153,7 @@ def wheel_tone_table(wheel: WheelModel):
     """
     from .targets import ToneTable
 
-    if wheel.speed.duration > 0 and wheel.speed.start != wheel.speed.end:
+    if wheel.is_run_up:
         raise ValueError("a run-up has no fixed tones; compare needs a constant-speed wheel")
     omega = wheel.speed.end
     orders = sorted({float(h) for hm in wheel.channels.values() for h in hm.orders})
