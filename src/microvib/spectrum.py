@@ -105,8 +105,7 @@ class ToneComparison:
             return np.where(ta > 0, 100 * np.abs(self.achieved - self.target) / ta, np.nan)
 
     def summary(self) -> dict:
-        def worst(a):
-            return float(np.nanmax(np.abs(a))) if np.any(np.isfinite(a)) else 0.0
+        worst = _worst
         tones = []
         for k, f in enumerate(self.frequencies):
             for c, name in enumerate(CHANNELS):
@@ -311,17 +310,18 @@ def compare_series(time, reference, measured, *, band: tuple[float, float], ramp
     fs = 1.0 / (time[1] - time[0])
     window = (float(time[0] + ramp), float(time[-1] - ramp))
     steady = (time >= window[0]) & (time <= window[1])
-    r_band, y_band = band_limited(r, fs, band)[steady], band_limited(y, fs, band)[steady]
+    f = np.fft.rfftfreq(time.size, 1.0 / fs)
+    lines = (f >= band[0]) & (f <= band[1])
+    R, Y = np.fft.rfft(r, axis=0), np.fft.rfft(y, axis=0)        # one transform each: band limit and spectrum
+    r_band = np.fft.irfft(np.where(lines[:, None], R, 0.0), n=time.size, axis=0)[steady]
+    y_band = np.fft.irfft(np.where(lines[:, None], Y, 0.0), n=time.size, axis=0)[steady]
     rms, trac = series_errors(r_band, y_band)
     target_rms, achieved_rms = np.sqrt(np.mean(r_band**2, axis=0)), np.sqrt(np.mean(y_band**2, axis=0))
     largest = same_kind_largest(target_rms)
     with np.errstate(divide="ignore", invalid="ignore"):
         leakage = np.where(~has_target(target_rms) & (largest > 0), 100 * achieved_rms / largest, np.nan)
-    f = np.fft.rfftfreq(time.size, 1.0 / fs)
-    lines = (f >= band[0]) & (f <= band[1])
     scale = 2.0 / time.size
-    error = scale * np.abs(np.fft.rfft(r - y, axis=0))[lines]
-    target = scale * np.abs(np.fft.rfft(r, axis=0))[lines]
+    error, target = scale * np.abs(R - Y)[lines], scale * np.abs(R)[lines]
     return SeriesComparison((float(band[0]), float(band[1])), window, rms, trac, target_rms, leakage, f[lines],
                             error, target)
 
