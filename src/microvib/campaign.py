@@ -42,7 +42,7 @@ from .iteration import (ramped_tones, series_correction, series_noise_floor_pct,
 from .planning import PlanRequest, compensate_zero_order_hold, plan_exact
 from .planning.commands import commands_for_plan, force_commands
 from .planning.limits import check_drive_limits
-from .planning.request import raised_cosine_envelope
+from .planning.request import ramped_over
 from .order_tracking import compare_run_up
 from .spectrum import compare_series, compare_tones, content_band
 from .targets import CHANNELS, ToneTable
@@ -197,8 +197,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     time, drive = planned(duration)
     correction = np.zeros((target.frequencies.size, 6), complex) if tones else None    # the tones' sum of steps
     # what the plan makes the measurement show: the target under the plan's ramps; errors over the steady part
-    reference = None if tones else target.wrench(time) * raised_cosine_envelope(time - time[0], time[-1] - time[0],
-                                                                                s.ramp)[:, None]
+    reference = None if tones else ramped_over(target, time, s.ramp)
     band = None
     if not tones:       # corrected and measured where the target has content and the response was identified
         try:

@@ -377,7 +377,7 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
     from .config import load_model
     from .files import check_outputs, compared_target, read_wrench, wrench_provenance_chain, write_bytes
     from .order_tracking import compare_run_up
-    from .planning.request import raised_cosine_envelope
+    from .planning.request import ramped_over
     from .spectrum import compare_series, compare_tones, content_band
     from .targets import CHANNELS, ToneTable
     from .wheel import RPM, WheelModel, wheel_tone_table
@@ -415,8 +415,7 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
         typer.echo(json.dumps(result.summary(), indent=2) if as_json else result.table())
         return
     # a time series or a wheel run-up: the target as planned, under the drive's ramps
-    envelope = raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None]
-    reference = tgt.wrench(time) * envelope
+    reference = ramped_over(tgt, time, ramp)
     fs = 2 * nyquist
     try:
         lo, hi = band if band is not None else content_band(reference, fs)
@@ -849,7 +848,7 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     from .files import check_outputs, compared_target, drive_columns, read_played, read_sidecar, sidecar, write_columns
     from .iteration import frf_tone_response, series_correction, series_noise_floor_pct, stop_reason, tone_correction
     from .planning.limits import check_drive_limits
-    from .planning.request import raised_cosine_envelope
+    from .planning.request import ramped_over
     from .spectrum import content_band
     from .targets import CHANNELS, ToneTable
     from .wheel import WheelModel, wheel_tone_table
@@ -894,8 +893,7 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
         report = f"error before the step: {error:.4g} % (largest over tones and channels; the noise is " \
                  f"{floor:.2g} % on the weakest tone)"
     else:                   # a time series or a run-up: line by line over the whole record
-        envelope = raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None]
-        reference = tgt.wrench(time) * envelope
+        reference = ramped_over(tgt, time, ramp)
         if band is None:       # where the target has content and the response is known
             try:
                 band = content_band(reference, fs, within=(max(known[0], 1.0 / (time[-1] - time[0])),

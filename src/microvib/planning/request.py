@@ -119,3 +119,10 @@ class PlanRequest:
 def ramped(target, duration: float, ramp: float):
     """``t -> envelope(t) * target.wrench(t)``, shape (n, 6): the target as planned."""
     return lambda t: raised_cosine_envelope(t, duration, ramp)[:, None] * target.wrench(t)
+
+
+def ramped_over(target, time, ramp: float) -> np.ndarray:
+    """The target as planned over a record's ``time`` (n,): its wrench at ``time`` under ramps from the
+    record's first sample to its last, shape (n, 6). What a played drive's measurement should show."""
+    time = np.asarray(time, dtype=float)
+    return raised_cosine_envelope(time - time[0], time[-1] - time[0], ramp)[:, None] * target.wrench(time)
