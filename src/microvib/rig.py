@@ -46,6 +46,7 @@ from . import compiled
 from .errors import ModelError
 from .measurement import MeasurementChain
 from .model import Simulator
+from .planning.hold import zero_order_hold_response
 from .plate import ForcePlate
 from .simulation import HeldDrive, simulate
 
@@ -196,7 +197,7 @@ class VirtualRig:
         """
         from .small_motion import drive_response
         f = np.atleast_1d(np.asarray(frequencies, dtype=float))
-        hold = np.sinc(f / sample_rate) * np.exp(-1j * np.pi * f / sample_rate)
+        hold = zero_order_hold_response(f, sample_rate)
         gain = np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
         G = drive_response(self.machine, f) * (gain[None, None, :] * hold[:, None, None])
         return self.measuring_response(f, sample_rate) @ G

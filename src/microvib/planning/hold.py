@@ -5,6 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 
+def zero_order_hold_response(frequencies, sample_rate: float) -> np.ndarray:
+    """A zero-order hold's response ``H(f) = sinc(f/fs) exp(-i pi f/fs)`` at ``frequencies`` [Hz]: the gain
+    ``sinc`` and a lag of half a sample."""
+    f = np.asarray(frequencies, dtype=float)
+    return np.sinc(f / sample_rate) * np.exp(-1j * np.pi * f / sample_rate)
+
+
 def compensate_zero_order_hold(forces: np.ndarray, sample_rate: float) -> np.ndarray:
     """Pre-distort a drive for hardware that holds each sample (a DAC's zero-order hold).
 
@@ -24,5 +31,4 @@ def compensate_zero_order_hold(forces: np.ndarray, sample_rate: float) -> np.nda
     n = forces.shape[0]
     spectrum = np.fft.rfft(forces, axis=0)
     f = np.fft.rfftfreq(n, 1.0 / sample_rate)
-    hold = np.sinc(f / sample_rate) * np.exp(-1j * np.pi * f / sample_rate)
-    return np.fft.irfft(spectrum / hold[:, None], n=n, axis=0)
+    return np.fft.irfft(spectrum / zero_order_hold_response(f, sample_rate)[:, None], n=n, axis=0)
