@@ -33,8 +33,9 @@ def test_h1_recovers_the_rigs_response_within_its_coherence_based_uncertainty(pa
     f = frf.frequency_hz
     lines = np.nonzero((f >= 30) & (f <= 380))[0]
     hold = np.sinc(f[lines] / FS) * np.exp(-1j * np.pi * f[lines] / FS)
-    expected = frequency_response(machine, f[lines]) * (hold * rig.front_end_response(f[lines], FS)[:, 0])[
-        :, None, None]
+    filt = rig._chains(FS)[0].analog_response(f[lines])[:, 0]
+    expected = frequency_response(machine, f[lines]) * (hold * filt)[:, None, None]
+    np.testing.assert_allclose(rig.response(f[lines], FS), expected, rtol=1e-12)
     # within four standard errors, plus the estimator's own bias (Hann leakage), 3e-3 of the row's largest entry
     bias = 3e-3 * np.abs(expected).max(axis=2, keepdims=True)
     assert np.all(np.abs(frf.H[lines] - expected) <= 4 * frf.standard_error[lines] + bias)

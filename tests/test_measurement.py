@@ -20,32 +20,56 @@ def test_white_noise_has_the_specified_one_sided_density():
     np.testing.assert_allclose(psd[band].mean(axis=0), density**2, rtol=0.10)
 
 
-def test_anti_alias_filter_passes_the_band_and_cuts_at_its_corner():
-    chain = MeasurementChain(6, FS, noise_density=np.full(6, 1e-3), anti_alias_hz=4000.0, seed=2)
-    noise = chain.start().measure(np.zeros((2**17, 6)))
-    f, psd = signal.welch(noise, fs=FS, nperseg=4096, axis=0)
-    passband = (f > 10) & (f < 1000)
-    np.testing.assert_allclose(psd[passband].mean(axis=0), 1e-6, rtol=0.10)
-    assert np.all(psd[f > 8000].mean(axis=0) < 1e-3 * 1e-6)               # fourth order: -60 dB an octave up
-    assert abs(chain.sensor_response([4000.0])[0, 0]) == pytest.approx(2**-0.5, rel=1e-9)
-
-
-def test_sensor_dynamics_give_unit_gain_at_dc_and_the_predicted_response_at_a_tone():
+def test_sensor_dynamics_give_unit_gain_at_dc_and_the_continuous_second_order_response():
     chain = MeasurementChain(6, FS, natural_frequency=2500.0, damping_ratio=0.05)
-    assert abs(chain.sensor_response([0.0])[0, 0]) == pytest.approx(1.0, rel=1e-12)
-    # the discretised resonance against the continuous H(s) = wn^2 / (s^2 + 2 zeta wn s + wn^2): first-order hold
-    # at 20 kHz, 5e-4 at 250 Hz, 0.7 % at 900 Hz, 5 % at the 2.5 kHz peak (1 / (2 zeta) = 10)
+    assert abs(chain.analog_response([0.0])[0, 0]) == pytest.approx(1.0, rel=1e-12)
     wn = 2 * np.pi * 2500.0
-    for f, tolerance in ((250.0, 1e-3), (900.0, 1e-2), (2500.0, 0.06)):
-        s = 2j * np.pi * f
-        continuous = wn**2 / (s**2 + 0.1 * wn * s + wn**2)
-        assert abs(chain.sensor_response([f])[0, 0] / continuous - 1) < tolerance
-    t = np.arange(int(0.5 * FS)) / FS
-    tone = np.sin(2 * np.pi * 900.0 * t)[:, None] * np.ones(6)
-    measured = chain.start().measure(tone)
-    keep = t > 0.1                                       # after the resonance's transient (tau = 1.3 ms)
-    phasor = extract_tones(t[keep], measured[keep], [900.0])[0]
-    np.testing.assert_allclose(phasor, chain.sensor_response([900.0])[0] * 1.0, rtol=1e-6)
+    f = np.array([250.0, 900.0, 2500.0])
+    s = 2j * np.pi * f
+    np.testing.assert_allclose(chain.analog_response(f)[:, 0], wn**2 / (s**2 + 0.1 * wn * s + wn**2), rtol=1e-12)
+
+
+def test_the_anti_alias_filter_is_the_analog_butterworth():
+    chain = MeasurementChain(6, FS, anti_alias_hz=4000.0, anti_alias_order=4)
+    h = chain.analog_response([0.0, 4000.0, 8000.0])[:, 0]
+    assert abs(h[0]) == pytest.approx(1.0, rel=1e-12)
+    assert abs(h[1]) == pytest.approx(2**-0.5, rel=1e-9)                 # -3 dB at the corner
+    assert abs(h[2]) == pytest.approx((1 + 2.0**8) ** -0.5, rel=1e-9)    # fourth order: 1 / sqrt(1 + 2^8) an octave up
+    b, a = signal.butter(5, 2 * np.pi * 1000.0, analog=True)             # odd orders too, against scipy's design
+    f = np.array([100.0, 900.0, 1500.0, 3000.0])
+    expected = signal.freqs(b, a, worN=2 * np.pi * f)[1]
+    np.testing.assert_allclose(MeasurementChain(6, FS, anti_alias_hz=1000.0, anti_alias_order=5)
+                               .analog_response(f)[:, 0], expected, rtol=1e-10)
+
+
+@pytest.mark.parametrize("rate", [FS, 4 * FS])
+def test_a_tone_through_the_chain_is_the_continuous_response_to_the_linear_interpolations_loss(rate):
+    """The chain integrates its continuous filters exactly for a signal linear between samples: a sampled tone
+    comes out as H(i 2 pi f) times the linear interpolation's sinc^2(f / rate) ~ 1 - (pi f / rate)^2 / 3."""
+    chain = MeasurementChain(8, rate, natural_frequency=1500.0, damping_ratio=0.05, anti_alias_hz=5000.0,
+                             mount_frequency=300.0, mount_damping_ratio=0.03)
+    t = np.arange(int(0.5 * rate)) / rate
+    for f in (610.0, 1500.0, 2000.0):
+        measured = chain.start().measure(np.sin(2 * np.pi * f * t)[:, None] * np.ones(8))
+        phasor = extract_tones(t, measured, [f], (0.25, 0.5))[0]
+        expected = chain.analog_response([f])[0] * np.sinc(f / rate) ** 2
+        np.testing.assert_allclose(phasor, expected, rtol=2e-5 * (FS / rate) + 5e-6)
+
+
+def test_a_step_between_samples_gives_the_resonances_step_response():
+    """A jump at a sample (its values just before and after given) is integrated exactly: the second-order
+    sensor's step response 1 - e^{-zeta wn t} (cos wd t + zeta wn / wd sin wd t) at every sample."""
+    fn, zeta = 2500.0, 0.05
+    chain = MeasurementChain(6, FS, natural_frequency=fn, damping_ratio=zeta)
+    after = np.ones((200, 6))
+    before = after.copy()
+    before[0] = 0.0                                          # the step at t = 0
+    out = chain.start().measure(after, before)[:, 0]
+    t = np.arange(200) / FS
+    wn = 2 * np.pi * fn
+    wd = wn * np.sqrt(1 - zeta**2)
+    exact = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t))
+    np.testing.assert_allclose(out, exact, rtol=0, atol=1e-12)
 
 
 def test_sensitivity_and_cross_talk_act_as_a_matrix():
@@ -69,7 +93,8 @@ def test_latency_delays_by_whole_samples():
 
 def test_measuring_in_blocks_is_measuring_whole():
     chain = MeasurementChain(8, FS, natural_frequency=3000.0, damping_ratio=0.03, noise_density=np.full(8, 1e-3),
-                             anti_alias_hz=5000.0, latency=1e-4, seed=4)
+                             anti_alias_hz=5000.0, latency=1e-4, seed=4, mount_frequency=400.0,
+                             mount_damping_ratio=0.02)
     x = np.random.default_rng(1).normal(size=(5000, 8))
     whole = chain.start().measure(x)
     run = chain.start()
@@ -78,7 +103,12 @@ def test_measuring_in_blocks_is_measuring_whole():
 
 
 @pytest.mark.parametrize("kwargs,field", [({"channels": 7}, "measurement.kind"),
-                                          ({"natural_frequency": 15_000.0}, "measurement.natural_frequency"),
+                                          ({"natural_frequency": -15.0}, "measurement.natural_frequency"),
+                                          ({"natural_frequency": 1e3, "damping_ratio": 0.0},
+                                           "measurement.damping_ratio"),
+                                          ({"mount_frequency": 0.0}, "measurement.mount_frequency"),
+                                          ({"mount_damping_ratio": 0.1}, "measurement.mount_damping_ratio"),
+                                          ({"anti_alias_order": 0}, "measurement.anti_alias_order"),
                                           ({"anti_alias_hz": -1.0}, "measurement.anti_alias_hz"),
                                           ({"noise_density": -1.0}, "measurement.noise_density"),
                                           ({"cross_talk": np.ones((6, 6)) * 2}, "measurement.cross_talk")])

@@ -1,5 +1,6 @@
 """The virtual test rig (microvib.rig): hold, front end, noise, saturation, blocks, and the machine as built."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
+from microvib.drive_path import DrivePath
 from microvib.rig import VirtualRig
 from microvib.simulation import DriveSignal, simulate
 from microvib.small_motion import frequency_response
@@ -21,18 +23,64 @@ def _tone_drive(f, duration=1.0, leg_amplitudes=(0.1, 0, 0, 0, 0, 0)):
     return t, np.sin(2 * np.pi * f * t)[:, None] * envelope[:, None] * np.asarray(leg_amplitudes)
 
 
+def _steady_tone_drive(f, duration=2.0, leg_amplitudes=(0.1, 0, 0, 0, 0, 0)):
+    """A tone under 0.2 s linear ramps: steady over the middle, where a fit sees no envelope."""
+    t = np.arange(int(duration * FS) + 1) / FS
+    envelope = np.clip(np.minimum(t, t[-1] - t) / 0.2, 0, 1)
+    return t, np.sin(2 * np.pi * f * t)[:, None] * envelope[:, None] * np.asarray(leg_amplitudes)
+
+
 def test_the_hold_shows_as_sinc_and_half_a_sample_behind_the_anti_alias_filter(paper_model):
-    """Measured tone over the smooth drive's tone = sinc(f/fs) exp(-i pi f/fs) times the front end (2.4e-4 measured)."""
+    """Measured tone over the smooth drive's wrench tone = the hold's sinc(f/fs) exp(-i pi f/fs) times the
+    continuous anti-alias filter's response (2e-7 measured)."""
     f = 130.0
-    t, drive = _tone_drive(f)
+    t, drive = _steady_tone_drive(f)
     rig = VirtualRig(paper_model, anti_alias_hz=1000.0, anti_alias_order=8, oversampling=4)
     measured = rig.run(t, drive).measured
     smooth = simulate(paper_model, DriveSignal(t, drive), t, substeps=4).wrench
-    window = (0.3, 0.7)
+    window = (0.5, 1.5)
     ratio = (extract_tones(t, measured, [f], window) / extract_tones(t, smooth, [f], window))[0, :3]
-    expected = np.sinc(f / FS) * np.exp(-1j * np.pi * f / FS) * rig.front_end_response([f], FS)[0, 0]
-    assert np.all(np.abs(ratio / expected - 1) < 5e-4)
-    assert np.all(np.abs(np.angle(ratio / rig.front_end_response([f], FS)[0, 0]) + np.pi * f / FS) < 5e-4)
+    filt = rig._chains(FS)[0].analog_response([f])[0, 0]
+    expected = np.sinc(f / FS) * np.exp(-1j * np.pi * f / FS) * filt
+    assert np.all(np.abs(ratio / expected - 1) < 1e-5)
+    assert np.all(np.abs(np.angle(ratio / filt) + np.pi * f / FS) < 1e-5)
+
+
+@pytest.mark.parametrize("path", [DrivePath("none"), DrivePath("none", 1.3e-3), DrivePath("zoh", 5e-4)])
+def test_the_drive_paths_hold_and_delay_show_as_the_paths_response(paper_model, path):
+    """A smooth DAC (no hold), a delay of 6.5 samples, a hold late by two and a half samples: the measured tones
+    over the smooth drive's are DrivePath.response times the filter's, to 3e-4 (measured: 1.4e-4 for the
+    delayed spline, read half-way between samples where its interpolation error is largest; 2e-7 else)."""
+    f = 130.0
+    t, drive = _steady_tone_drive(f)
+    rig = VirtualRig(paper_model, anti_alias_hz=1000.0, oversampling=4, path=path)
+    smooth = simulate(paper_model, DriveSignal(t, drive), t, substeps=4).wrench
+    window = (0.5, 1.5)
+    ratio = (extract_tones(t, rig.run(t, drive).measured, [f], window) / extract_tones(t, smooth, [f], window))[0, :3]
+    expected = path.response(f, FS) * rig._chains(FS)[0].analog_response([f])[0, 0]
+    assert np.all(np.abs(ratio / expected - 1) < 3e-4)
+
+
+def test_the_rig_refuses_a_drive_path_that_plays_early(paper_model):
+    from microvib.errors import ModelError
+    t, drive = _tone_drive(100.0, duration=0.1)
+    with pytest.raises(ModelError, match="drive.delay"):
+        VirtualRig(paper_model, path=DrivePath("none", -1e-4)).run(t, drive)
+
+
+def test_a_mount_resonance_shows_in_the_measured_wrench_as_its_transmission(paper_model):
+    """A mount resonance at 300 Hz between machine and transducer: the measured tone is the mount's
+    second-order transmission times the rest (1e-5; a smooth DAC, so that no image of a hold aliases onto the
+    tone through the rigid mount's filter, as 0.24 % does with a hold at this rate)."""
+    t, drive = _steady_tone_drive(250.0)
+    common = dict(anti_alias_hz=2000.0, oversampling=4, path=DrivePath("none"))
+    window = (0.5, 1.5)
+    rigid = extract_tones(t, VirtualRig(paper_model, **common).run(t, drive).measured, [250.0], window)[0, :3]
+    mounted = VirtualRig(paper_model, mount_frequency=300.0, mount_damping_ratio=0.05, **common)
+    ratio = extract_tones(t, mounted.run(t, drive).measured, [250.0], window)[0, :3] / rigid
+    expected = mounted._chains(FS)[0].mount_response([250.0])[0]
+    assert abs(expected) > 2                                      # near the resonance: amplified
+    assert np.all(np.abs(ratio / expected - 1) < 1e-5)
 
 
 def test_a_stiffer_machine_changes_the_measured_tones_as_the_linear_response_predicts(paper_model):
@@ -66,6 +114,12 @@ def test_playing_in_blocks_is_playing_whole(paper_model):
     t, drive = _tone_drive(200.0, duration=0.4)
     rig = VirtualRig(paper_model, ForcePlate(0.12, 0.2, 0.045), natural_frequency=1800.0, damping_ratio=0.05,
                      noise_density=1e-4, anti_alias_hz=2000.0, latency=4e-4, oversampling=4, seed=5)
+    _blocks_equal_whole(rig, t, drive)
+    for path in (DrivePath("none", 0.0803), DrivePath("zoh", 0.0711)):         # delays longer than a block
+        _blocks_equal_whole(dataclasses.replace(rig, path=path, mount_frequency=500.0), t, drive)
+
+
+def _blocks_equal_whole(rig, t, drive):
     whole = rig.run(t, drive)
     pieces = list(rig.run_blocks((t[s:s + 333], drive[s:s + 333]) for s in range(0, t.size, 333)))
     measured = np.concatenate([p.measured for p in pieces])
@@ -203,3 +257,25 @@ def test_rig_draw_moves_the_centroid_and_the_chains_resonance_when_the_tolerance
     bad.write_text("[tolerances]\nnatural_frequency = 0.1\n")
     r = runner.invoke(app, ["rig", "draw", "--tolerances", str(bad), "--seed", "1", "--out", str(tmp_path / "x.toml")])
     assert r.exit_code != 0 and "tolerances.natural_frequency" in r.output
+
+
+@pytest.mark.parametrize("hold", ["zoh", "none"])
+def test_the_rigs_chain_is_the_continuous_sensor_sampled_at_the_adc(paper_model, hold):
+    """A 1.5 kHz sensor resonance, a 610 Hz tone at 20 kHz: the measured tone over the machine's own wrench
+    tone is the path's response times the continuous H(s) = wn^2 / (s^2 + 2 zeta wn s + wn^2), within 0.1 %
+    (measured: 2.9e-5 with the hold, whose jumps are integrated exactly, and 1.9e-4 without, the linear
+    interpolation's loss between fine samples, (pi f / 80 kHz)^2 / 3). It was 2.4 % when the chain was
+    discretised at the fine rate and fed each fine interval's mean."""
+    fs, f = 20_000.0, 610.0
+    t = np.arange(int(0.6 * fs) + 1) / fs
+    envelope = np.clip(np.minimum(t, t[-1] - t) / 0.1, 0, 1)[:, None]
+    drive = np.sin(2 * np.pi * f * t)[:, None] * envelope * np.array([0.2, -0.1, 0.05, 0.0, 0.1, 0.0])
+    path = DrivePath(hold)
+    rig = VirtualRig(paper_model, natural_frequency=1500.0, damping_ratio=0.05, oversampling=4, path=path)
+    window = (0.15, 0.45)
+    smooth = simulate(paper_model, DriveSignal(t, drive), t, substeps=4).wrench
+    ratio = extract_tones(t, rig.run(t, drive).measured, [f], window)[0] / extract_tones(t, smooth, [f], window)[0]
+    wn, s = 2 * np.pi * 1500.0, 2j * np.pi * f
+    expected = path.response(f, fs) * wn**2 / (s**2 + 0.1 * wn * s + wn**2)
+    big = np.abs(extract_tones(t, smooth, [f], window)[0]) > 0.05 * np.abs(extract_tones(t, smooth, [f], window)).max()
+    assert np.all(np.abs(ratio[big] / expected - 1) < 1e-3)

@@ -54,6 +54,8 @@ SCHEMA: dict[str, dict[str, tuple[str, bool, str]]] = {
     # optional: a drive of leg forces whose legs give force_gain times the command (a calibration's result)
     "drive": {
         "force_gain": ("", False, "per_leg"),
+        "hold": ("", False, "string"),
+        "delay": ("s", False, "number"),
     },
     # optional; when given, force_constant, resistance, inductance and amplifier are required
     "actuators": {
@@ -137,7 +139,8 @@ def _load_model_and_rig(path):
         raise ModelError("", f"not valid TOML: {exc}", source) from None
     try:
         simulator = simulator_from_dict({k: v for k, v in values.items() if k != "measurement"})
-        rig = rig_from_table(simulator, values["measurement"]) if "measurement" in values else None
+        path = drive_path_from_table(values.get("drive", {}))
+        rig = rig_from_table(simulator, values["measurement"], path) if "measurement" in values else None
     except ModelError as exc:
         raise exc.with_source(source) from None
     return LoadedModel(simulator, source, text, values), rig
@@ -283,6 +286,25 @@ def simulator_from_dict(values: dict) -> Simulator:
         )
     except ModelError as exc:           # the model names its attribute; a file's user knows the key
         raise ModelError(MODEL_FILE_KEYS.get(exc.field, exc.field), exc.message) from None
+
+
+def drive_path_from_table(table: dict):
+    """The :class:`~microvib.drive_path.DrivePath` a ``[drive]`` table declares (``hold``, ``delay``); the
+    default (a zero-order hold, no delay) for what it leaves out."""
+    from .drive_path import DEFAULT_PATH, DrivePath
+
+    if "hold" not in table and "delay" not in table:
+        return DEFAULT_PATH
+    hold = table.get("hold", DEFAULT_PATH.hold)
+    if not isinstance(hold, str):
+        raise ModelError("drive.hold", f"must be a string, 'zoh' or 'none', got {hold!r}")
+    return DrivePath(hold, _number("drive", "delay", table.get("delay", 0.0)))
+
+
+def declared_path(loaded: "LoadedModel"):
+    """The drive path ``loaded``'s ``[drive]`` table declares, or None where it declares none."""
+    table = loaded.values.get("drive", {})
+    return drive_path_from_table(table) if ("hold" in table or "delay" in table) else None
 
 
 def actuators_from_dict(table: dict):
@@ -481,7 +503,7 @@ def load_plate(path):
 MEASUREMENT_KEYS = {
     "kind": "", "sensitivity": "relative", "cross_talk": "", "natural_frequency": "Hz", "damping_ratio": "",
     "noise_density": "N/sqrt(Hz), N m/sqrt(Hz)", "anti_alias_hz": "Hz", "anti_alias_order": "", "latency": "s",
-    "oversampling": "", "seed": "", "plate": "",
+    "oversampling": "", "seed": "", "plate": "", "mount_frequency": "Hz", "mount_damping_ratio": "",
 }
 
 
@@ -495,19 +517,28 @@ class LoadedRig:
 
 def load_rig(path) -> LoadedRig:
     """Read a rig file: a model file (the machine as built, ``[drive] force_gain`` its legs' actual over
-    commanded forces) with an optional ``[measurement]`` table.
+    commanded forces, ``[drive] hold`` and ``delay`` its DAC's) with an optional ``[measurement]`` table.
 
     Without ``[measurement]`` the rig measures ideally (the wrench itself, no
     noise, no delay). Errors name the file and the key.
     """
     loaded, rig = _load_model_and_rig(path)
     if rig is None:                      # no [measurement]: the ideal transducer
-        rig = rig_from_table(loaded.simulator, {})
+        rig = rig_from_table(loaded.simulator, {}, drive_path_from_table(loaded.values.get("drive", {})))
     return LoadedRig(loaded, rig)
 
 
-def rig_from_table(simulator: Simulator, table: dict):
-    """The :class:`~microvib.rig.VirtualRig` of ``simulator`` measured as a ``[measurement]`` table says."""
+def model_rig(loaded: LoadedModel, table: dict | None = None):
+    """The :class:`~microvib.rig.VirtualRig` of a model file as the loop models it: its machine, its
+    ``[drive]`` path and the ``[measurement]`` chain it declares (or ``table``)."""
+    chain = loaded.values.get("measurement", {}) if table is None else table
+    return rig_from_table(loaded.simulator, chain, drive_path_from_table(loaded.values.get("drive", {})))
+
+
+def rig_from_table(simulator: Simulator, table: dict, path=None):
+    """The :class:`~microvib.rig.VirtualRig` of ``simulator`` measured as a ``[measurement]`` table says, its
+    drive through ``path`` (a :class:`~microvib.drive_path.DrivePath`; the default hold when None)."""
+    from .drive_path import DEFAULT_PATH
     from .rig import VirtualRig
 
     if not isinstance(table, dict):
@@ -531,7 +562,7 @@ def rig_from_table(simulator: Simulator, table: dict):
             raise ModelError("measurement.cross_talk", f"must be a {channels}x{channels} matrix, got shape "
                                                        f"{matrix.shape}")
         options["cross_talk"] = matrix
-    for key in ("anti_alias_hz", "latency"):
+    for key in ("anti_alias_hz", "latency", "mount_frequency", "mount_damping_ratio"):
         if key in table:
             options[key] = _number("measurement", key, table[key])
     for key in ("anti_alias_order", "oversampling", "seed"):
@@ -540,7 +571,7 @@ def rig_from_table(simulator: Simulator, table: dict):
             if isinstance(value, bool) or not isinstance(value, int) or value < (0 if key == "seed" else 1):
                 raise ModelError(f"measurement.{key}", f"must be a whole number, got {value!r}")
             options[key] = value
-    rig = VirtualRig(simulator, plate, **options)
+    rig = VirtualRig(simulator, plate, path=DEFAULT_PATH if path is None else path, **options)
     rig._chains(20_000.0)         # validates the chain's settings now, naming the key
     return rig
 
@@ -681,11 +712,13 @@ def _toml_value(v) -> str:
     return repr(v) if isinstance(v, int) else repr(float(v))
 
 
-def model_file_text(sim: Simulator, comment: str, measurement: dict | None = None) -> str:
+def model_file_text(sim: Simulator, comment: str, measurement: dict | None = None, path=None) -> str:
     """A model file (TOML text) for ``sim``: joints explicit in ``{B}``, every value at full precision.
 
     ``measurement`` (a ``[measurement]`` table, with an optional ``plate``
-    sub-table) makes it a rig file as well. ``load_model`` of the text gives ``sim`` back.
+    sub-table) makes it a rig file as well; ``path`` (a
+    :class:`~microvib.drive_path.DrivePath`) is written as ``[drive] hold`` and ``delay``.
+    ``load_model`` of the text gives ``sim`` (and the path) back.
     """
     fmt = _toml_value
     lines = [f"# {line}" for line in comment.splitlines()]
@@ -697,8 +730,11 @@ def model_file_text(sim: Simulator, comment: str, measurement: dict | None = Non
     lines += [f"{key} = {fmt(getattr(sim, key))}" for key in ("upper_mass", "upper_com", "upper_inertia", "lower_mass",
                                                               "lower_com", "lower_inertia", "stiffness", "damping")]
     lines += [f"{key} = {fmt(getattr(sim, key))}" for key in ("max_force", "max_stroke") if getattr(sim, key) is not None]
-    if np.any(sim.force_gain != 1.0):
-        lines += ["", "[drive]", f"force_gain = {fmt(sim.force_gain.tolist())}"]
+    drive = [f"force_gain = {fmt(sim.force_gain.tolist())}"] if np.any(sim.force_gain != 1.0) else []
+    if path is not None:
+        drive += [f"hold = {fmt(path.hold)}", f"delay = {fmt(path.delay)}"]
+    if drive:
+        lines += ["", "[drive]"] + drive
     coils = sim.actuators
     if coils is not None:
         lines += ["", "[actuators]", f"force_constant = {fmt(coils.force_constant.tolist())}",

@@ -1,11 +1,16 @@
 """A virtual test rig: a machine as built, played like hardware, measured like hardware.
 
-A real rig takes a drive through a DAC that holds each sample, amplifiers
-that saturate, a machine that is not its model, and gives back what its
+A real rig takes a drive through a DAC, amplifiers that saturate, a machine
+that is not its model, a mount that is not rigid, and gives back what its
 transducer and acquisition make of the wrench. :class:`VirtualRig` does the
 same with a :class:`~microvib.model.Simulator` as the truth:
 
-1. **DAC**: each drive sample is held until the next (zero-order hold).
+1. **DAC** (:class:`~microvib.drive_path.DrivePath`): each drive sample held
+   until the next (``hold = "zoh"``) or reconstructed smoothly through the
+   samples (``"none"``: a delta-sigma DAC's interpolation, here the quintic
+   spline of :class:`~microvib.simulation.DriveSignal`), and delayed by
+   ``delay`` (a held drive's to the nearest fine step, ``1 / (oversampling
+   fs)``; a smooth one's exactly).
 2. **Actuators**: each leg gives ``force_gain`` times the command (force
    constants and amplifier gains a few percent apart), and drive samples
    beyond the limit (``max_force``; for amplifier commands the amplifier's
@@ -17,21 +22,25 @@ same with a :class:`~microvib.model.Simulator` as the truth:
    of :mod:`microvib.simulation` at ``oversampling`` times the drive rate, so
    that the staircase's images above the Nyquist frequency are in the
    continuous wrench as they are in hardware.
-4. **Transducer and analog chain** at that rate: the wrench itself or a force
-   plate's eight channels (:mod:`microvib.plate`), each channel's resonance,
-   sensitivity, cross talk and the anti-alias filter
-   (:mod:`microvib.measurement`).
-5. **ADC**: every ``oversampling``-th sample, then white noise of the stated
-   density and the latency, at the drive rate.
+4. **Mount, transducer and analog chain** (:mod:`microvib.measurement`): the
+   mount's resonance, the wrench itself or a force plate's eight channels,
+   each channel's resonance, sensitivity, cross talk and the anti-alias
+   filter, all continuous, integrated exactly for a wrench that is linear
+   between fine samples and jumps where a held force jumps (its values just
+   before and just after each jump are both computed).
+5. **ADC**: the continuous signal sampled at the drive rate, white noise of
+   the stated density, and the latency.
 
-Without an anti-alias filter the images fold back onto the tones when the
-ADC samples, and the hold's ``sinc(f/fs) exp(-i pi f/fs)`` disappears from
-the sampled wrench (the samples of a mass-dominated response follow the
-force's samples); with one, the measured tones carry it, as on hardware.
+With no analog filter at all, the ADC reads the wrench at each DAC update
+just after the update; the held force's staircase then shows in the samples
+as the force's own samples, and the hold's ``sinc(f/fs) exp(-i pi f/fs)``
+only in the part of the wrench that the machine smooths (below and about its
+suspension modes). Behind any filter the measured tones carry the hold, as
+on hardware.
 
-What it leaves out: amplifier and coil dynamics (drives are leg forces),
-structural modes of the base and the plate beyond the sensors' resonance,
-friction in the joints, temperature drift, quantisation of the ADC and DAC.
+What it leaves out: structural modes of the base and the plate beyond the
+mount's and the sensors' resonances, friction in the joints, temperature
+drift, quantisation of the ADC and DAC.
 """
 
 from __future__ import annotations
@@ -43,41 +52,32 @@ from typing import Protocol
 import numpy as np
 
 from . import compiled
+from .drive_path import DEFAULT_PATH, DrivePath
 from .errors import ModelError
 from .measurement import MeasurementChain
 from .model import Simulator
-from .planning.hold import zero_order_hold_response
 from .plate import ForcePlate
-from .simulation import HeldDrive, simulate
+from .simulation import SPLINE_HALO, DriveSignal, HeldDrive, simulate
 
 
-def _interval_means(machine: Simulator, run, held_forces: np.ndarray, m: int) -> np.ndarray:
-    """The wrench averaged over each fine interval of ``run`` (trapezoid), shape (fine samples - 1, 6).
+class _DelayedSpline(DriveSignal):
+    """A drive read by its quintic spline ``delay`` seconds late (zero before its first sample)."""
 
-    The held force jumps at every drive sample and so does the inertial
-    wrench. The analog chain is fed the mean over each fine interval, the
-    trapezoid of the value just after the interval's start and just before
-    its end: at a jump these differ, and the value before it comes from the
-    same state under the previous force. This is a short averaging front
-    end (the trapezoid over one fine interval, ``front_end_response``), which a
-    continuous analog chain and an integrating ADC have too; fed the samples
-    at the jumps instead, the chain would see the hold's lag short by half a
-    fine interval and images near the fine rate would fold onto the tones.
-    """
-    after = run.wrench
-    before = run.wrench.copy()
-    coils = machine.actuators
-    jumps = np.arange(m, run.time.size, m)
-    if coils is not None and (coils.amplifier == "voltage" or coils.current_bandwidth is not None):
-        jumps = jumps[:0]                # the coils' currents, and so the forces, do not jump
-    if jumps.size:
-        pose, twist = run.pose[jumps], run.twist[jumps]
-        previous = held_forces[jumps // m - 1]
-        if coils is not None:            # an ideal current amplifier: the force is K G u
-            previous = previous * coils.force_constant * coils.amplifier_gain
-        rate = compiled.twist_rate_for_forces(machine, pose, twist, previous)
-        before[jumps] = compiled.inverse_dynamics_and_wrench(machine, pose, twist, rate)[1]
-    return 0.5 * (after[:-1] + before[1:])
+    def __init__(self, time, forces, delay: float):
+        super().__init__(time, forces)
+        self.delay = float(delay)
+
+    def __call__(self, t):
+        return super().__call__(np.asarray(t, dtype=float) - self.delay)
+
+    def scaled(self, gain) -> "_DelayedSpline":
+        return _DelayedSpline(self.time, self.forces * gain, self.delay)
+
+
+def _before_jumps(machine: Simulator, run, jumps: np.ndarray) -> np.ndarray:
+    """The wrench just before each fine sample in ``jumps``: the state there under the previous step's force."""
+    rate = compiled.twist_rate_for_forces(machine, run.pose[jumps], run.twist[jumps], run.leg_forces[jumps - 1])
+    return compiled.inverse_dynamics_and_wrench(machine, run.pose[jumps], run.twist[jumps], rate)[1]
 
 
 class Player(Protocol):
@@ -112,18 +112,22 @@ class RigRun:
 
 @dataclass(frozen=True)
 class VirtualRig:
-    """A machine as built (``machine``) with its transducer and measuring chain.
+    """A machine as built (``machine``) with its drive path, mount, transducer and measuring chain.
 
     Attributes
     ----------
     machine : Simulator
         The truth, which a planner does not know.
+    path : DrivePath
+        The DAC's hold and delay (a rig's delay is not negative: it cannot anticipate its drive).
     force_gain : ndarray (6,) or float
         Actual over commanded leg force, per leg.
     plate : ForcePlate or None
         The transducer: None for the ideal one (the wrench itself, six channels).
     sensitivity_error, cross_talk, natural_frequency, damping_ratio : as :class:`MeasurementChain`
         Per channel (six, or the plate's eight).
+    mount_frequency, mount_damping_ratio : float or None
+        The mount's resonance between machine and transducer [Hz], [-]; None: rigid.
     noise_density : ndarray or float
         White noise at the ADC, one-sided amplitude density per channel. [N/sqrt(Hz), N m/sqrt(Hz)]
     anti_alias_hz : float or None
@@ -148,58 +152,47 @@ class VirtualRig:
     latency: float = 0.0
     oversampling: int = 4
     seed: int = 0
+    path: DrivePath = DEFAULT_PATH
+    mount_frequency: float | None = None
+    mount_damping_ratio: float | None = None
 
     @property
     def channels(self) -> int:
         return 6 if self.plate is None else 8
 
-    def front_end_response(self, frequencies, sample_rate: float) -> np.ndarray:
-        """Complex response (f, channels) from the continuous wrench channels to the ADC, before noise and latency.
-
-        The one-fine-interval trapezoid (``cos(pi f d) exp(-i pi f d)``, ``d = 1 / (oversampling fs)``), then
-        the sensor resonance and anti-alias filter as discretised at the fine rate. The zero-order hold of the
-        drive is not part of it: it acts on the drive, ``sinc(f/fs) exp(-i pi f/fs)``.
-        """
-        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
-        d = 1.0 / (self.oversampling * sample_rate)
-        box = np.cos(np.pi * f * d) * np.exp(-1j * np.pi * f * d)
-        return box[:, None] * self._chains(sample_rate)[0].sensor_response(f)
-
     def measuring_response(self, frequencies, sample_rate: float) -> np.ndarray:
         """Complex response (f, 6, 6) from the continuous wrench on the mount to the measured wrench, noise aside.
 
-        ``W diag(a) C diag(1 + e) diag(r) P`` times the front end's trapezoid and the latency's
-        ``exp(-i 2 pi f L)``: the plate's channels ``P`` (identity for the ideal transducer), each channel's
-        sensor resonance ``r``, sensitivity ``e`` and cross talk ``C``, the anti-alias filter ``a`` and the
-        plate's formulae ``W`` back to the wrench (:mod:`microvib.measurement`, steps 1-6).
+        ``W C diag(1 + e) diag(h) P`` times the latency's ``exp(-i 2 pi f L)``: the plate's channels ``P``
+        (identity for the ideal transducer), each channel's continuous analog path ``h`` (the mount's
+        resonance, the sensor's, the anti-alias filter: :meth:`MeasurementChain.analog_response`), its
+        sensitivity ``e`` and cross talk ``C``, and the plate's formulae ``W`` back to the wrench
+        (:mod:`microvib.measurement`). The mount's and the filter's responses are common to all channels, so
+        their order among the matrices does not matter.
         """
         f = np.atleast_1d(np.asarray(frequencies, dtype=float))
         analog, digital = self._chains(sample_rate)
-        k = self.channels
         P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T      # (k, 6)
         W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T      # (6, k)
         gains = analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]                     # C diag(1 + e)
-        front = self.front_end_response(f, sample_rate)                                         # (f, k): box r a
-        sensor = MeasurementChain(k, analog.sample_rate, natural_frequency=analog.natural_frequency,
-                                  damping_ratio=analog.damping_ratio).sensor_response(f)       # r alone
-        filt = front / sensor                                                                   # box a
+        h = analog.analog_response(f)                                                           # (f, k)
         delay = np.exp(-2j * np.pi * f * digital.latency_samples / sample_rate)
-        chain = np.einsum("ik,fk,kj,fj,jl->fil", W, filt, gains, sensor, P)
+        chain = np.einsum("ik,kj,fj,jl->fil", W, gains, h, P)
         return chain * delay[:, None, None]
 
     def response(self, frequencies, sample_rate: float) -> np.ndarray:
         """Small-motion response (f, 6, 6) from the drive to the measured wrench at ``sample_rate``.
 
-        The DAC's hold ``sinc(f/fs) exp(-i pi f/fs)``, the legs' gains, the
-        machine's :func:`~microvib.small_motion.drive_response` and
-        :meth:`measuring_response`: what an identification of this rig
-        estimates, to the small-motion approximation and below the Nyquist frequency.
+        The drive path's ``P(f)`` (:meth:`DrivePath.response`), the legs' gains, the machine's
+        :func:`~microvib.small_motion.drive_response` and :meth:`measuring_response`: what an
+        identification of this rig estimates, to the small-motion approximation and below the Nyquist
+        frequency, when its chain has an analog filter (without one, the samples of a held drive's staircase
+        carry no hold: see the module docstring).
         """
         from .small_motion import drive_response
         f = np.atleast_1d(np.asarray(frequencies, dtype=float))
-        hold = zero_order_hold_response(f, sample_rate)
         gain = np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
-        G = drive_response(self.machine, f) * (gain[None, None, :] * hold[:, None, None])
+        G = drive_response(self.machine, f) * (gain[None, None, :] * self.path.response(f, sample_rate)[:, None, None])
         return self.measuring_response(f, sample_rate) @ G
 
     def _drive_limit(self):
@@ -231,10 +224,13 @@ class VirtualRig:
                                                          f"give at least {needed}")
 
     def _chains(self, sample_rate: float):
+        """The analog chain at the fine rate (mount, sensors, gains, anti-alias filter) and the ADC's (noise,
+        latency) at ``sample_rate``."""
         analog = MeasurementChain(self.channels, sample_rate * self.oversampling,
                                   sensitivity_error=self.sensitivity_error, cross_talk=self.cross_talk,
                                   natural_frequency=self.natural_frequency, damping_ratio=self.damping_ratio,
-                                  anti_alias_hz=self.anti_alias_hz, anti_alias_order=self.anti_alias_order)
+                                  anti_alias_hz=self.anti_alias_hz, anti_alias_order=self.anti_alias_order,
+                                  mount_frequency=self.mount_frequency, mount_damping_ratio=self.mount_damping_ratio)
         digital = MeasurementChain(self.channels, sample_rate, noise_density=self.noise_density,
                                    latency=self.latency, seed=self.seed)
         return analog, digital
@@ -250,41 +246,81 @@ class VirtualRig:
                       None if self.plate is None else np.concatenate([p.raw for p in pieces]),
                       sum(p.saturated_samples for p in pieces), pieces[0].latency_samples)
 
+    @staticmethod
+    def _as_played(drive, gain, limit):
+        """The drive times the legs' gains, clipped at ``limit``; and how many samples were clipped."""
+        drive = drive * gain
+        if limit is None:
+            return drive, 0
+        return np.clip(drive, -limit, limit), int(np.count_nonzero(np.abs(drive) > limit))
+
+    def _fine_delay(self, dt: float) -> int:
+        """A held drive's delay in fine steps (the delay rounded to the nearest)."""
+        return int(round(self.path.delay * self.oversampling / dt))
+
     def run_blocks(self, blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> Iterator[RigRun]:
         """Play a drive that arrives in consecutive blocks; one :class:`RigRun` per block, states carried."""
-        state, carry, runs, last = np.zeros(12), compiled.FixedStepState(), None, None
         m = int(self.oversampling)
         if m < 1:
             raise ModelError("measurement.oversampling", f"must be a whole number >= 1, got {self.oversampling!r}")
-        for time, drive in blocks:
-            time, drive = np.asarray(time, dtype=float), np.asarray(drive, dtype=float)
+        if self.path.delay < 0:
+            raise ModelError("drive.delay", f"a rig cannot play its drive early: the delay must not be negative, "
+                                            f"got {self.path.delay!r} s")
+        state, carry, runs = np.zeros(12), compiled.FixedStepState(), None
+        gain = np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
+        limit = self._drive_limit()
+        held = self.path.hold == "zoh"
+        start = None            # the time of the last fine sample played, the next block's first
+        history_t, history_d = np.zeros(0), np.zeros((0, 6))     # the drive samples before this block
+        pieces = iter(blocks)
+        following = next(pieces, None)
+        while following is not None:
+            time, drive = (np.asarray(a, dtype=float) for a in following)
+            following = next(pieces, None)          # its first samples shape the spline near this block's end
             if runs is None:
                 dt = float(time[1] - time[0])
                 self._check_coil_step(dt / m)
                 analog, digital = self._chains(1.0 / dt)
                 runs = analog.start(), digital.start()
-            drive = drive * np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
-            limit = self._drive_limit()
-            saturated = 0
-            if limit is not None:
-                saturated = int(np.count_nonzero(np.abs(drive) > limit))
-                drive = np.clip(drive, -limit, limit)
-            # the held drive at m times the rate, from the last sample of the previous block on
-            start = time[0] if last is None else last[0]
-            held_forces = drive if last is None else np.concatenate([last[1][None], drive])
-            fine = start + dt / m * np.arange(m * (held_forces.shape[0] - 1) + 1)
-            fine_forces = np.repeat(held_forces, m, axis=0)[: fine.size]
-            run = simulate(self.machine, HeldDrive(fine, fine_forces), fine, initial_pose=state[:6],
-                           initial_twist=state[6:], carry=carry)
+                t0, lag = float(time[0]), self._fine_delay(dt)
+                keep_before = SPLINE_HALO + int(np.ceil(self.path.delay / dt)) + 2
+            drive, saturated = self._as_played(drive, gain, limit)
+            first = time[0] if start is None else start
+            fine = first + dt / m * np.arange(round((time[-1] - first) / dt * m) + 1)
+            if held:            # the force over each fine step: the drive sample held there, ``lag`` steps late
+                joined_t, joined_d = np.concatenate([history_t, time]), np.concatenate([history_d, drive])
+                index = np.floor((np.round((fine - t0) / dt * m) - lag) / m + 1e-9).astype(int)
+                index -= int(round((joined_t[0] - t0) / dt))
+                forces = np.where((index >= 0)[:, None], joined_d[np.clip(index, 0, joined_d.shape[0] - 1)], 0.0)
+                signal_ = HeldDrive(fine, forces)
+            else:               # the spline through the samples, the block's and their neighbours', read late
+                ahead_t, ahead_d = np.zeros(0), np.zeros((0, 6))
+                if following is not None:
+                    ahead_t = np.asarray(following[0][:SPLINE_HALO], dtype=float)
+                    ahead_d = self._as_played(np.asarray(following[1][:SPLINE_HALO], dtype=float), gain, limit)[0]
+                signal_ = _DelayedSpline(np.concatenate([history_t, time, ahead_t]),
+                                         np.concatenate([history_d, drive, ahead_d]), self.path.delay)
+            run = simulate(self.machine, signal_, fine, initial_pose=state[:6], initial_twist=state[6:], carry=carry)
             state = np.concatenate([run.pose[-1], run.twist[-1]])
-            wrench = _interval_means(self.machine, run, held_forces, m)
-            if last is None:             # the interval before the drive starts: at rest, no force, no wrench
-                wrench = np.concatenate([np.zeros((1, 6)), wrench])
-            true = wrench if self.plate is None else self.plate.channels_from_wrench(wrench)
-            analog_out = runs[0].measure(true)
-            keep = slice(0, None, m) if last is None else slice(m - 1, None, m)
+            after = run.wrench
+            before = after.copy()
+            if held and (self.machine.actuators is None or (self.machine.actuators.amplifier == "current"
+                                                            and self.machine.actuators.current_bandwidth is None)):
+                jumps = 1 + np.nonzero(np.any(run.leg_forces[1:] != run.leg_forces[:-1], axis=1))[0]
+                if jumps.size:
+                    before[jumps] = _before_jumps(self.machine, run, jumps)
+            if start is None:   # the drive's first sample: before it, the machine at rest under no force
+                before[0] = 0.0
+                new = slice(0, None)
+            else:               # the block's first fine sample was the previous block's last
+                new = slice(1, None)
+            to_channels = (lambda w: w) if self.plate is None else self.plate.channels_from_wrench
+            analog_out = runs[0].measure(to_channels(after[new]), to_channels(before[new]))
+            keep = slice(0, None, m) if start is None else slice(m - 1, None, m)
             channels = runs[1].measure(analog_out[keep])
             measured = channels if self.plate is None else self.plate.wrench_from_channels(channels)
             yield RigRun(time, measured, None if self.plate is None else channels, saturated,
                          digital.latency_samples)
-            last = (time[-1], drive[-1])
+            start = float(time[-1])
+            history_t = np.concatenate([history_t, time])[-keep_before:]
+            history_d = np.concatenate([history_d, drive])[-keep_before:]

@@ -86,6 +86,10 @@ class DriveSignal:
         outside = (t < self.time[0]) | (t > self.time[-1])
         return np.where(outside[..., None], 0.0, out)
 
+    def scaled(self, gain) -> "DriveSignal":
+        """The same reading of the samples times ``gain`` (6,)."""
+        return DriveSignal(self.time, self.forces * gain)
+
 
 class HeldDrive:
     """Leg forces held from each sample to the next (a DAC's zero-order hold), as hardware plays a drive.
@@ -107,6 +111,10 @@ class HeldDrive:
         k = np.floor((t - self.time[0]) / self.dt + 1e-9).astype(int)
         inside = (k >= 0) & (k < self.time.size)
         return np.where(inside[..., None], self.forces[np.clip(k, 0, self.time.size - 1)], 0.0)
+
+    def scaled(self, gain) -> "HeldDrive":
+        """The same hold of the samples times ``gain`` (6,)."""
+        return HeldDrive(self.time, self.forces * gain)
 
 
 @dataclass(frozen=True)
@@ -223,7 +231,7 @@ def simulate(model: Simulator, force: Callable[[float], np.ndarray], time: np.nd
 def _scaled(drive, gain):
     """``drive`` times ``gain`` (6,), of the same kind (a spline or a hold of scaled samples, or a callable)."""
     if isinstance(drive, (DriveSignal, HeldDrive)):
-        return type(drive)(drive.time, drive.forces * gain)
+        return drive.scaled(gain)
     return lambda t: np.asarray(drive(t), dtype=float) * gain
 
 
