@@ -13,7 +13,7 @@ import microvib
 PACKAGE = Path(microvib.__file__).parent
 
 #: Physics and numerics: SI arrays in and out, no files, no command line, no plots, no engine.
-CORE = {"actuators", "calibration", "order_tracking", "errors", "identification", "iteration", "measurement", "model", "kinematics", "dynamics", "compiled", "modes", "planning", "plate", "rig",
+CORE = {"actuators", "calibration", "order_tracking", "errors", "identification", "iteration", "measurement", "model", "kinematics", "dynamics", "compiled", "modes", "planning", "plate", "rig", "lti", "loop", "records", "drive_path",
         "simulation", "small_motion", "spectrum", "targets", "wheel"}
 #: Files, configuration, command line, plots, reports, benchmarks and the external engine.
 EDGE = {"campaign", "cli", "config", "files", "textfile", "plots", "players", "report", "bench", "engine"}

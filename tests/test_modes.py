@@ -58,3 +58,23 @@ def test_cli_modes_table_shows_paper_rows():
     result = CliRunner().invoke(app, ["modes"])
     assert result.exit_code == 0
     assert "paper NASTRAN" in result.output and "paper theory" in result.output
+
+
+@pytest.mark.parametrize("coils", [None, "current", "current with bandwidth", "voltage"])
+def test_the_state_space_has_the_drive_response(paper_model, coils):
+    """C (sI - A)^-1 B + D of small_motion.state_space equals drive_response, for force drives and every
+    amplifier (back-EMF, current loop), to 1e-10."""
+    from microvib.actuators import Actuators
+    from microvib.small_motion import drive_response, state_space
+    model = paper_model.replace(damping=7.0, force_gain=np.array([1.02, 0.99, 1.0, 0.97, 1.01, 1.03]))
+    if coils is not None:
+        act = Actuators(force_constant=np.linspace(11.5, 12.5, 6), resistance=3.2, inductance=2.5e-3,
+                        amplifier="voltage" if coils.startswith("voltage") else "current", amplifier_gain=2.0,
+                        current_bandwidth=800.0 if "bandwidth" in coils else None)
+        model = model.replace(actuators=act, force_gain=np.ones(6))
+    A, B, C, D = state_space(model)
+    f = np.array([0.5, 4.7, 17.0, 120.0, 900.0])
+    s = 2j * np.pi * f
+    H = np.stack([C @ np.linalg.solve(z * np.eye(A.shape[0]) - A, B) + D for z in s])
+    expected = drive_response(model, f)
+    np.testing.assert_allclose(H, expected, rtol=0, atol=1e-10 * np.abs(expected).max())

@@ -19,6 +19,19 @@ from .errors import MicrovibError, RequestError
 # rich_markup_mode=None: help text is plain, so units such as [s] and [N m] are printed, not taken as markup.
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Model and plan the drive of a Gough-Stewart micro-vibration simulator.")
+
+
+def _version(value: bool):
+    if value:
+        from importlib.metadata import version
+        typer.echo(f"microvib {version('microvib')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main_options(show_version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                                    help="Print the version and exit.")):
+    """Model and plan the drive of a Gough-Stewart micro-vibration simulator."""
 config_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Inspect model files.")
 app.add_typer(config_app, name="config")
 rig_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="The virtual test rig: play drives on a "
@@ -182,7 +195,9 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
          method: str = typer.Option("exact", "--method",
                                     help="exact (full nonlinear, default), paper (eqs. 61-72) or frf (linear)."),
          zoh: bool = typer.Option(False, "--zoh", help="Pre-compensate a zero-order-hold DAC (for hardware; "
-                                                       "holds the whole drive in memory)."),
+                                                       "holds the whole drive in memory). A model file whose "
+                                                       "[drive] declares hold and delay has them compensated "
+                                                       "without it."),
          washout: Optional[float] = typer.Option(None, "--washout", help="Time scale of the rest-to-rest "
                                                  "correction [s] (exact method): keeps long runs from drifting; "
                                                  "changes the wrench below about 1/washout Hz. Default: the whole "
@@ -219,11 +234,18 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     elif loaded.values.get("measurement"):
         typer.echo(f"note: {loaded.source} declares a [measurement] chain; --through-chain plans for the wrench "
                    "that it shows as the target", err=True)
+    from .config import declared_path
+    path = declared_path(loaded)
+    if path is not None:
+        if zoh:
+            raise MicrovibError(f"--zoh: {loaded.source} declares its drive path ([drive] hold = {path.hold!r}, "
+                                f"delay = {path.delay:g} s), which the plan compensates; leave --zoh out")
+        typer.echo(f"note: compensating the drive path that {loaded.source} declares: {path.describe()}", err=True)
     typer.echo(f"planning ({method}) {duration:g} s at {sample_rate:g} Hz ...", err=True)
     with _stage_bar() as progress:
         meta = write_planned_drive(out, loaded, tgt, target_path=target, method=method, sample_rate=sample_rate,
-                                   duration=duration, ramp=ramp, zoh=zoh, washout=washout, progress=progress,
-                                   notes={"through_chain": through_chain})
+                                   duration=duration, ramp=ramp, zoh=zoh, drive_path=path, washout=washout,
+                                   progress=progress, notes={"through_chain": through_chain})
     from .files import sidecar
     peak = max(leg["peak_force_n"] for leg in meta["legs"])
     typer.echo(f"wrote {out} and {sidecar(out)}: {meta['samples']} samples, peak leg force {peak:.4g} N")
@@ -566,6 +588,8 @@ def rig_draw(tolerances: Path = typer.Option(..., "--tolerances", dir_okay=False
     from .config import draw_rig_text, load_model, load_rig
     from .files import check_outputs, write_text
 
+    if seed < 0:
+        raise MicrovibError(f"--seed must be a whole number >= 0, got {seed}")
     check_outputs({"--config": config, "--tolerances": tolerances}, {"--out": out})
     text = draw_rig_text(load_model(config), tolerances, seed)
     write_text(out, text)
@@ -674,20 +698,34 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
               band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines fitted LO HI [Hz]; "
                                                                  "when omitted, every line above three times the "
                                                                  "design's highest suspension mode and inside the "
-                                                                 "excitation's recorded band (coherent lines only).")):
-    """Fit the design's parameters to what the machine measured; write the calibrated model.
+                                                                 "excitation's recorded band (coherent lines only)."),
+              accept: bool = typer.Option(False, "--accept", help="Write the calibrated model even when the fit is "
+                                          "not credible (chi-square far above 1, a parameter on its bound).")):
+    """Fit the design's parameters and drive path to what the machine measured; write the calibrated model.
 
-    Identifies the response from the excitation (H1) and fits the joints, each
-    leg's force gain (force constant with [actuators]), masses, centroid,
-    inertias, stiffness, damping and, with a declared chain, its channels'
-    sensitivities and sensor resonance, within 4 prior spreads of the design.
-    Prints each parameter's change and uncertainty, the fit's misfit and the
-    combinations the data cannot tell apart; the sidecar records them. The
-    calibrated file keeps the design's drive kind and is a valid model and rig file.
+    Identifies the response from the excitation (H1) and fits, to it and to
+    the excitation record's own low band (the suspension modes, in time from
+    rest), the joints, each leg's force gain (force constant with
+    [actuators]), masses, centroid, inertias, stiffness, damping, the drive
+    path's delay and hold ([drive] hold, delay) and, with a declared chain,
+    its channels' sensitivities and resonances, within 4 prior spreads of the
+    design. A resonance the residual shows is fitted as a mount resonance.
+    Prints each parameter's change, uncertainty and distance from the design,
+    the reduced chi-square, the parameters beyond 3 prior spreads and what the
+    residual shows; refuses (exit 2, no file) a fit that is not credible
+    unless --accept. The calibrated file keeps the design's drive kind and is
+    a valid model and rig file.
+
+    Example: microvib calibrate --drive exc.csv --measured meas.csv --measurement rig.toml --out cal.toml
     """
+    import numpy as np
+
     from .calibration import calibrate as fit
-    from .config import declared_chain, load_model, model_file_text, read_tolerances, rig_from_table
+    from .config import declared_chain, load_model, model_file_text, model_rig, read_tolerances
     from .files import check_outputs, read_sidecar, sidecar, write_text
+    from .loop import LOW_BAND_FACTOR
+    from .modes import normal_modes
+    from .records import low_band_record
 
     check_outputs({"--drive": drive, "--measured": measured, "--config": config, "--measurement": measurement,
                    "--tolerances": tolerances}, {"--out": out, "the sidecar of --out": sidecar(out)})
@@ -695,33 +733,46 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     table = loaded.values.get("measurement")
     if table is None and measurement is not None:
         table = declared_chain(load_model(measurement).values.get("measurement", {}))
-    design_rig = rig_from_table(loaded.simulator, table or {})
+    design_rig = model_rig(loaded, table or {})
     priors = {} if tolerances is None else read_tolerances(tolerances)[0]     # the rest: calibration's defaults
     time, frf = _identified(drive, measured, loaded.simulator, resolution)
     fs = 1.0 / (time[1] - time[0])
+    from .calibration import MODE_MARGIN
+    from .files import read_played
+    _, u, y = read_played(drive, measured, loaded.simulator)
+    cutoff = LOW_BAND_FACTOR * MODE_MARGIN * float(np.max(normal_modes(loaded.simulator).frequencies_hz))
+    record = low_band_record(time, u, y, cutoff_hz=cutoff) if cutoff < 0.2 * fs else None
+    records = [record] if record is not None and np.all(np.isfinite(record.sigma)) else []
     from tqdm import tqdm
     with tqdm(desc="fitting", unit=" model evaluations", disable=None, leave=False) as bar:
         excited = read_sidecar(drive).get("band_hz")          # an excite drive records its band
-        result = fit(design_rig, frf, sample_rate=fs, band=band, priors=priors,
+        result = fit(design_rig, frf, sample_rate=fs, band=band, priors=priors, records=records,
                      excited=tuple(excited) if isinstance(excited, list) and len(excited) == 2 else None,
                      progress=lambda n: bar.update(n - bar.n))
-    chain = result.measurement_table(table) if table else None
-    text = model_file_text(result.model, f"{loaded.source} calibrated by microvib calibrate\nfrom {drive} and "
-                                         f"{measured}: misfit {result.misfit_design_pct:.3g} % -> "
-                                         f"{result.misfit_pct:.3g} %", chain)
-    write_text(out, text)
-    _write_sidecar(out, {"kind": "microvib calibration", "design": loaded.source, "design_sha256": loaded.sha256,
-                         "drive": str(drive.resolve()), "measured": str(measured.resolve()),
-                         "resolution_hz": resolution, **result.summary()})
     typer.echo(result.table())
     typer.echo(f"\nmisfit of the response over {result.lines} lines ({result.band_hz[0]:g}-{result.band_hz[1]:g} "
-               f"Hz): design {result.misfit_design_pct:.3g} %, calibrated {result.misfit_pct:.3g} % "
-               f"(reduced chi-square {result.reduced_chi_square:.3g})")
+               f"Hz): design {result.misfit_design_pct:.3g} %, calibrated {result.misfit_pct:.3g} %; "
+               f"{result.record_samples} samples of the record's low band (below {cutoff:.3g} Hz) fitted too")
+    typer.echo(result.verdict())
     if result.indistinguishable:
         typer.echo(f"{len(result.indistinguishable)} combinations the data cannot tell apart (kept near the design); "
                    "the largest components of the five weakest:")
         for info, combo in result.indistinguishable[:5]:
             typer.echo(f"  information {info:.2g}: " + " ".join(f"{c:+.2f} {n}" for n, c in combo))
+    if not result.credible and not accept:
+        raise MicrovibError("the calibration is not credible (" + "; ".join(result.reasons) + "); nothing written. "
+                            "Declare what the model lacks, widen --tolerances where the machine may be further "
+                            "off, or write it all the same with --accept")
+    chain = result.measurement_table(table) if table else (
+        result.measurement_table({}) if result.rig.mount_frequency is not None else None)
+    text = model_file_text(result.model, f"{loaded.source} calibrated by microvib calibrate\nfrom {drive} and "
+                                         f"{measured}: misfit {result.misfit_design_pct:.3g} % -> "
+                                         f"{result.misfit_pct:.3g} %, reduced chi-square "
+                                         f"{result.reduced_chi_square:.3g}", chain, result.path)
+    write_text(out, text)
+    _write_sidecar(out, {"kind": "microvib calibration", "design": loaded.source, "design_sha256": loaded.sha256,
+                         "drive": str(drive.resolve()), "measured": str(measured.resolve()),
+                         "resolution_hz": resolution, "accepted_anyway": not result.credible, **result.summary()})
     typer.echo(f"wrote {out}")
 
 
@@ -750,64 +801,95 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
                                             "constant-speed wheels [s] (a run-up or a series takes its own)."),
              max_duration: float = typer.Option(12.0, "--max-duration", help="Longest tone drive [s]: later "
                                                 "drives are made as long as the measured noise needs, up to this."),
-             excitation_duration: float = typer.Option(4.0, "--excitation-duration", help="[s]"),
+             excitation_duration: float = typer.Option(4.0, "--excitation-duration",
+                                                       help="Length of the identification drive [s], ramps "
+                                                            "included: six uncorrelated random signals from 2 Hz up "
+                                                            "(the suspension modes) to 1 kHz."),
              level: float = typer.Option(0.5, "--level", help="Excitation RMS of leg force per leg [N]; with "
                                          "[actuators] the commands that give it through the design's coils."),
-             gain: float = typer.Option(1.0, "--gain", help="B, the correction's gain (0 < B <= 1.5).")):
+             gain: float = typer.Option(1.0, "--gain", help="B, the correction's gain (0 < B <= 1.5)."),
+             accept_calibration: bool = typer.Option(False, "--accept-calibration",
+                                                     help="Plan on the calibration even when it is not credible "
+                                                          "(chi-square far above 1, a parameter on its bound)."),
+             player_timeout: float = typer.Option(600.0, "--player-timeout",
+                                                  help="Seconds one play of --player may take before it is "
+                                                       "stopped [s].")):
     """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
 
-    Tone drives start at --duration; when a play's noise on the weakest tone
-    (one sigma) is above a fifth of the tolerance, the next drives are made
-    long enough for it not to be (the noise falls as the square root of the
-    length), up to --max-duration, the corrections so far kept.
-    Stops at the tolerance, after --iterations plays, or when a step's error
-    grows or shrinks by less than 10 %: within four standard deviations of
-    the measurement's noise it says the loop stalls at the noise floor,
-    otherwise that it diverges (grew) or stalls; it never plays a drive
-    beyond a limit and keeps the best drive. Writes every
-    drive and measurement, frf.npz, calibrated.toml, summary.json (plays,
-    final_drive, final_measured) and report.html into --out.
+    The calibration fits the drive path (hold, delay) and the mechanics to the
+    identified response and to the excitation's own low band (the suspension
+    modes); a fit that is not credible is not planned on. Each step corrects
+    the best drive so far, with less gain where the response is uncertain;
+    a play that came out worse is stepped back (half the step, replayed), and
+    the design's own plan is played when it would have done better. Tone
+    drives start at --duration and are made as long as the measured noise
+    needs (up to --max-duration). Stops at the tolerance, after --iterations
+    plays, at the noise floor, or when stepping back does not help; keeps the
+    best drive. Writes every drive and measurement as it is played, frf.npz,
+    calibrated.toml, summary.json and report.html into --out. A campaign that
+    fails partway keeps what it measured; the same command again goes on from
+    there without playing again what was played.
+
+    Example: microvib campaign --target src/microvib/data/example_tones.csv --rig
+    src/microvib/data/example_rig.toml --out campaign-out
     """
     import math
     from importlib import resources
 
-    from .campaign import CampaignSettings, RigPlayer, run_campaign
+    from .campaign import CampaignFolder, CampaignSettings, run_campaign
     from .config import declared_chain, load_model, load_rig
     from .players import CommandPlayer
+    from .rig import RigPlayer
 
     if rig is not None and player is not None:
         raise MicrovibError("give --rig or --player, not both")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise MicrovibError(f"--out {out}: must be a new or empty folder (a campaign's files are not overwritten)")
     if not (iterations >= 1):
         raise MicrovibError(f"--iterations must be at least 1, got {iterations}")
-    for name, value in (("--tolerance", tolerance), ("--phase-tolerance", phase_tolerance)):
+    for name, value in (("--tolerance", tolerance), ("--phase-tolerance", phase_tolerance),
+                        ("--player-timeout", player_timeout)):
         if not (value > 0 and math.isfinite(value)):
             raise MicrovibError(f"{name} must be positive, got {value!r}")
     if not (math.isfinite(duration) and 0 < duration <= max_duration):
         raise MicrovibError(f"--duration must be positive and at most --max-duration ({max_duration:g} s), "
                             f"got {duration!r}")
+    band_top = min(1000.0, 0.2 * sample_rate) if math.isfinite(sample_rate) and sample_rate > 0 else 1000.0
+    settings = CampaignSettings(sample_rate=sample_rate, excitation_duration=excitation_duration,
+                                excitation_level=level, duration=duration, max_duration=max_duration,
+                                iterations=iterations, tolerance_pct=tolerance, tolerance_deg=phase_tolerance,
+                                gain=gain, accept_calibration=accept_calibration, excitation_band=(2.0, band_top))
+    settings.check()                        # every option before any work or any folder
+    folder = CampaignFolder(out)            # refuses a folder that holds anything but this campaign's leftovers
     design = load_model(config)
     chain = None
     if measurement is not None:
         chain = declared_chain(load_model(measurement).values.get("measurement", {}))
     if player is not None:
-        play = CommandPlayer(player)
+        play = CommandPlayer(player, timeout=player_timeout)
     else:
         rig_path = rig if rig is not None else resources.files("microvib.data").joinpath("example_rig.toml")
         loaded_rig = load_rig(rig_path)
+        design_kind, rig_kind = (m.actuators is not None for m in (design.simulator, loaded_rig.rig.machine))
+        if design_kind != rig_kind:
+            what = {True: "amplifier commands [V]", False: "leg forces [N]"}
+            raise MicrovibError(f"the design's drive is {what[design_kind]} but the rig {rig_path} takes "
+                                f"{what[rig_kind]}: both must have [actuators], or neither")
         play = RigPlayer(loaded_rig.rig)
         if chain is None:
             chain = declared_chain(loaded_rig.model.values.get("measurement", {}))
         typer.echo(f"playing on the rig {rig_path}", err=True)
     tgt = _load_target(target, design.simulator)
-    settings = CampaignSettings(sample_rate=sample_rate, excitation_duration=excitation_duration,
-                                excitation_level=level, duration=duration, max_duration=max_duration,
-                                iterations=iterations, tolerance_pct=tolerance, tolerance_deg=phase_tolerance,
-                                gain=gain,
-                                excitation_band=(10.0, min(1000.0, 0.2 * sample_rate)))
-    summary = run_campaign(out, design, play, tgt, chain_table=chain, settings=settings,
-                           progress=lambda m: typer.echo(m, err=True))
+    try:
+        summary = run_campaign(folder, design, play, tgt, chain_table=chain, settings=settings,
+                               progress=lambda m: typer.echo(m, err=True))
+    except (MicrovibError, Interrupted) as exc:
+        folder.fail(str(exc) if isinstance(exc, MicrovibError) else "interrupted")
+        kept = folder.kept()
+        what = (f"interrupted ({signal.Signals(exc.signum).name})" if isinstance(exc, Interrupted)
+                else f"error: {exc}")
+        typer.echo(what, err=True)
+        typer.echo(f"kept {kept} in {out}; run the same command again to go on from there (what was measured is "
+                   "not played again)" if kept else f"nothing was measured; {out} is left as it was", err=True)
+        raise typer.Exit(128 + exc.signum if isinstance(exc, Interrupted) else 2) from None
     typer.echo(f"{summary['stopped']}; best drive {out / str(summary['final_drive'])}")
 
 
@@ -844,15 +926,15 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     """
     import numpy as np
 
-    from .config import load_model, rig_from_table
+    from .config import load_model, model_rig
     from .files import check_outputs, compared_target, drive_columns, read_played, read_sidecar, sidecar, write_columns
-    from .iteration import frf_tone_response, series_correction, series_noise_floor_pct, stop_reason, tone_correction
+    from .iteration import check_gain, check_rcond
+    from .loop import iterate_drive
     from .planning.limits import check_drive_limits
-    from .planning.request import ramped_over
-    from .spectrum import content_band
-    from .targets import CHANNELS, ToneTable
     from .wheel import WheelModel, wheel_tone_table
 
+    check_gain(gain)
+    check_rcond(rcond)
     check_outputs(_drive_inputs(drive, config) | {"--measured": measured, "--frf": frf_file, "--target": target},
                   {"--out": out, "the sidecar of --out": sidecar(out)})
     loaded = load_model(config)
@@ -866,65 +948,22 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     ramp = drive_meta.get("ramp_s")
     if ramp is None:
         raise MicrovibError(f"no ramp known for {drive}: its sidecar must record ramp_s")
-    fs = 1.0 / (time[1] - time[0])
+    frf_data = None
     if frf_file is not None:
-        with np.load(frf_file) as data:
-            frf_data = {k: data[k] for k in ("frequency_hz", "H")}
-        lines = np.nonzero(np.all(np.isfinite(frf_data["H"]), axis=(1, 2)))[0]
-        frf_data = {k: v[lines] for k, v in frf_data.items()}
-
-        def response_at(f):
-            return frf_tone_response(frf_data, f)
-        known = (float(frf_data["frequency_hz"][0]), float(frf_data["frequency_hz"][-1]))
-    else:                   # the model's, through its declared measuring chain (a calibrated model has one)
-        rig = rig_from_table(model, loaded.values.get("measurement", {}))
-
-        def response_at(f):
-            return rig.response(f, fs)
-        known = (0.0, 0.45 * fs)
+        from .files import read_frf
+        frf_data = read_frf(frf_file)
     previous_meta = drive_meta.get("iteration") or {}
-    previous = previous_meta.get("max_error_pct_before")
-    if isinstance(tgt, ToneTable):
-        step = tone_correction(tgt, time, d, y, response_at(tgt.frequencies), ramp=ramp, gain=gain, rcond=rcond)
-        error, record = step.max_error_pct, {
-            "max_error_pct_before": step.max_error_pct, "noise_floor_pct": step.noise_floor_pct,
-            "error_pct_before": np.where(np.isfinite(step.error_pct), step.error_pct, -1).tolist()}
-        floor = step.noise_floor_pct
-        report = f"error before the step: {error:.4g} % (largest over tones and channels; the noise is " \
-                 f"{floor:.2g} % on the weakest tone)"
-    else:                   # a time series or a run-up: line by line over the whole record
-        reference = ramped_over(tgt, time, ramp)
-        if band is None:       # where the target has content and the response is known
-            try:
-                band = content_band(reference, fs, within=(max(known[0], 1.0 / (time[-1] - time[0])),
-                                                           min(known[1], 0.45 * fs)))
-            except ValueError as exc:
-                raise MicrovibError(f"{exc}, where the response is known: give --band") from None
-        lo, hi = band
-        step = series_correction(time, d, y, reference, response_at, band=(lo, hi), gain=gain, rcond=rcond)
-        f, spectrum = step.error_spectrum
-        keep = np.nonzero((f >= lo) & (f <= hi))[0]
-        keep = keep[:: max(1, keep.size // 400)]
-        error, floor = step.max_rms_error_pct, series_noise_floor_pct(reference, y, fs, (lo, hi))
-        record = {"max_error_pct_before": error, "noise_floor_pct": floor,
-                  "rms_error_pct_before": step.rms_error_pct.tolist(), "trac_before": step.trac.tolist(),
-                  "band_hz": [lo, hi],
-                  "error_spectrum": {"frequency_hz": f[keep].tolist(), "amplitude": spectrum[keep].tolist()}}
-        report = ("error before the step: RMS " + ", ".join(f"{c} {e:.3g} %" for c, e in zip(CHANNELS,
-                                                                                           step.rms_error_pct))
-                  + "; TRAC " + ", ".join(f"{t:.6f}" for t in step.trac))
-    reason = stop_reason(error, previous, floor)
-    if reason is not None and (reason[0] == "diverges" or (reason[0] == "floor" and error > previous)):
-        raise MicrovibError(reason[1])                  # a step from a worse drive: refused
-    if reason is not None:
-        typer.echo(f"note: {reason[1]}", err=True)
+    step = iterate_drive(tgt, time, d, y, ramp=ramp, rig=model_rig(loaded), frf=frf_data, band=band, gain=gain,
+                         rcond=rcond, previous_error=previous_meta.get("max_error_pct_before"))
+    record, report = step.record, step.report
+    if step.note is not None:
+        typer.echo(f"note: {step.note}", err=True)
     check_drive_limits(model, time, step.drive)
     write_columns(out, drive_columns(model), time, step.drive)
     kept = {k: v for k, v in drive_meta.items() if k not in ("legs", "diagnostics")}     # stale for the new drive
     meta = {**kept, "method": "iterated", "drive": str(drive.resolve()), "measured": str(measured.resolve()),
             "peak": np.max(np.abs(step.drive), axis=0).tolist(),
             "iteration": {"gain": gain, "rcond": rcond, "response": str(frf_file) if frf_file else "model", **record,
-                          "dropped_singular_values": step.dropped_singular_values,
                           "step": int(previous_meta.get("step", 0)) + 1}}
     _write_sidecar(out, meta)
     typer.echo(f"{report}; wrote {out}")

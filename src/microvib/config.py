@@ -325,17 +325,30 @@ def actuators_from_dict(table: dict):
 
 
 def describe(loaded: LoadedModel) -> str:
-    """The effective model as text, with units (``microvib config show``)."""
+    """The effective model as text, with units (``microvib config show``): a model file that loads back as the
+    same model, each key's unit in a comment, the derived quantities in comments after it."""
     sim = loaded.simulator
+    fmt = _toml_value
     lines = [f"# model: {loaded.source}", f"# sha256: {loaded.sha256}"]
     for section, keys in SCHEMA.items():
-        lines.append(f"[{section}]")
         given = loaded.values.get(section, {})
+        body = []
         for key, (unit, _, _) in keys.items():
             if key in given:
-                lines.append(f"{key} = {given[key]!r}  # [{unit}]")
-            elif key in ("damping", "mount_offset"):
-                lines.append(f"{key} = 0.0  # [{unit}] (default)")
+                body.append(f"{key} = {fmt(given[key])}  # [{unit}]" if unit else f"{key} = {fmt(given[key])}")
+            elif (section, key) in (("legs", "damping"), ("geometry", "mount_offset")):
+                body.append(f"{key} = 0.0  # [{unit}] (default)")
+        if body:
+            lines += [f"[{section}]"] + body
+    measurement = loaded.values.get("measurement")
+    if measurement is not None:
+        table = dict(measurement)
+        plate = table.pop("plate", None)
+        lines.append("[measurement]")
+        lines += [f"{k} = {fmt(v)}" + (f"  # [{MEASUREMENT_KEYS[k]}]" if MEASUREMENT_KEYS.get(k) else "")
+                  for k, v in table.items()]
+        if plate is not None:
+            lines += ["[measurement.plate]"] + [f"{k} = {fmt(v)}" for k, v in plate.items()]
     lines.append("# derived")
     lines.append(f"# nominal leg lengths [m]: {np.array2string(sim.nominal_leg_lengths, precision=6)}")
     lines.append(f"# moving mass [kg]: {sim.moving_mass:.6g}")
@@ -702,13 +715,14 @@ def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
 
 
 def _toml_value(v) -> str:
-    """A TOML value: numbers at full precision, lists, booleans, strings."""
+    """A TOML value: numbers at full precision, lists, booleans, strings (escaped as JSON escapes them)."""
+    import json
     if isinstance(v, (list, tuple, np.ndarray)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, (bool, np.bool_)):
         return "true" if v else "false"
     if isinstance(v, str):
-        return '"' + v + '"'
+        return json.dumps(v)
     return repr(v) if isinstance(v, int) else repr(float(v))
 
 

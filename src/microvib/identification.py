@@ -33,8 +33,21 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from .errors import RequestError
+from .errors import MicrovibError, RequestError
 from .planning.request import PlanRequest, raised_cosine_envelope
+
+
+#: Copies of an (n, 6) float array that making an excitation holds at once (noise, spectrum, envelope, ...).
+EXCITATION_COPIES = 8
+
+
+def _available_memory() -> int | None:
+    """Free physical memory [bytes], where the system says (None elsewhere)."""
+    import os
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 def random_excitation(*, sample_rate: float, duration: float, band: tuple[float, float], level, ramp: float,
@@ -52,11 +65,26 @@ def random_excitation(*, sample_rate: float, duration: float, band: tuple[float,
     level = np.broadcast_to(np.asarray(level, dtype=float), (6,))
     if not np.all(np.isfinite(level)) or np.any(level <= 0):
         raise RequestError("level", f"must be positive, got {level.tolist()}")
+    if not (isinstance(seed, (int, np.integer)) and seed >= 0):
+        raise RequestError("seed", f"must be a whole number >= 0, got {seed!r}")
+    needed = request.samples * 6 * 8 * EXCITATION_COPIES
+    available = _available_memory()
+    if available is not None and needed > 0.5 * available:
+        raise RequestError("duration", f"{duration:g} s at {sample_rate:g} Hz is {request.samples} samples, which "
+                                       f"would take about {needed / 2**30:.1f} GiB to make in memory; this machine "
+                                       f"has {available / 2**30:.1f} GiB free: shorten it, or lower the rate")
     t = request.time_grid()
+    if 2 * ramp >= t[-1]:
+        raise RequestError("ramp", f"two ramps of {ramp:g} s leave nothing of a {t[-1]:g} s excitation")
+    f = np.fft.rfftfreq(t.size, 1.0 / sample_rate)
+    inside = (f >= lo) & (f <= hi) & (f > 0)
+    if np.count_nonzero(inside) < 2:
+        raise RequestError("band", f"{lo:g}-{hi:g} Hz holds {np.count_nonzero(inside)} lines of a {t[-1]:g} s "
+                                   f"excitation (their spacing is {f[1]:.3g} Hz): widen the band or lengthen the "
+                                   "excitation")
     rng = np.random.default_rng(seed)
     spectrum = rng.standard_normal((t.size // 2 + 1, 6)) + 1j * rng.standard_normal((t.size // 2 + 1, 6))
-    f = np.fft.rfftfreq(t.size, 1.0 / sample_rate)
-    spectrum[(f < lo) | (f > hi)] = 0.0
+    spectrum[~inside] = 0.0
     noise = np.fft.irfft(spectrum, n=t.size, axis=0)
     envelope = raised_cosine_envelope(t, t[-1], ramp)
     steady = envelope >= 1.0
@@ -115,8 +143,10 @@ def estimate_frf(time, drive, measured, *, resolution: float, window: tuple[floa
         keep = (time >= window[0]) & (time <= window[1])
         time, u, y = time[keep], u[keep], y[keep]
     fs = 1.0 / (time[1] - time[0])
+    if not (isinstance(resolution, (int, float, np.floating)) and np.isfinite(resolution) and resolution > 0):
+        raise RequestError("resolution", f"must be a positive number of Hz, got {resolution!r}")
     n = int(round(fs / resolution))
-    if not (np.isfinite(resolution) and resolution > 0) or n < 8 or n > time.size:
+    if n < 8 or n > time.size:
         raise RequestError("resolution", f"{resolution!r} Hz needs blocks of {n} samples; the record has "
                                          f"{time.size} at {fs:g} Hz")
     step = n // 2
@@ -145,4 +175,6 @@ def estimate_frf(time, drive, measured, *, resolution: float, window: tuple[floa
         standard_error = np.sqrt(np.maximum((1 - coherence) * Gyy, 0.0)[:, :, None] * inverse_diag[:, None, :]
                                  / independent)
         relative = standard_error.max(axis=2) / np.abs(H).max(axis=2)
+    if not np.all(np.isfinite(Gyy)) or not np.any(np.all(np.isfinite(H), axis=(1, 2))):
+        raise MicrovibError("the measurement's spectrum is not finite: a value in it is far beyond any wrench")
     return FrequencyResponse(f, H, coherence, condition, relative, standard_error, blocks, fs / n)

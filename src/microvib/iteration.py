@@ -24,6 +24,30 @@ from .spectrum import band_limited, extract_tones, has_target, series_errors
 from .targets import SampledTarget, ToneTable
 
 
+def check_gain(gain) -> None:
+    """``B`` must lie in (0, 1.5]: past 2 a step overshoots even on an exact response."""
+    if not (isinstance(gain, (int, float, np.floating)) and np.isfinite(gain) and 0 < gain <= 1.5):
+        raise RequestError("gain", f"must lie in (0, 1.5], got {gain!r}")
+
+
+def check_rcond(rcond) -> None:
+    """The inverse's cut-off must lie in [0, 1): 1 or more would drop every singular value."""
+    if not (isinstance(rcond, (int, float, np.floating)) and np.isfinite(rcond) and 0 <= rcond < 1):
+        raise RequestError("rcond", f"must lie in [0, 1) (a fraction of the largest singular value), got {rcond!r}")
+
+
+def safe_gains(uncertainty) -> np.ndarray:
+    """Each line's share of the step's gain from the relative uncertainty ``e`` of the response there.
+
+    A step with the response off by ``E`` (relative) leaves ``|1 - b (1 + E)|`` of the error; where ``E`` is
+    a rotation by ``phi``, ``|E| = 2 sin(phi / 2)``, the best share is ``b = cos(phi) = 1 - e^2 / 2``, which
+    leaves ``sin(phi)``; past ``e = sqrt(2)`` (a phase uncertain by 90 deg) no share helps and the line is
+    left alone. Returns ``max(0, 1 - e^2 / 2)``.
+    """
+    e = np.asarray(uncertainty, dtype=float)
+    return np.clip(1.0 - 0.5 * np.where(np.isfinite(e), e, np.inf) ** 2, 0.0, 1.0)
+
+
 #: A step that leaves more than this fraction of the error has stalled.
 STALL_RATIO = 0.9
 #: An error within this many standard deviations of the measurement's noise is at its floor.
@@ -56,27 +80,41 @@ def stop_reason(error: float, previous: float | None, floor: float = 0.0) -> tup
 
 
 def series_noise_floor_pct(reference, measured, sample_rate: float, band: tuple[float, float],
-                           quiet: float = 1e-4) -> float:
+                           quiet: float = 1e-4, drive=None) -> float:
     """The RMS error [%] that the measurement's noise alone gives a series in ``band``: the worst channel's.
 
     The noise's level is read off the lines of the band where the reference has less than ``quiet`` of its
     largest line (none of the target there, so what the measurement shows is noise, or what no drive
-    makes), taken as flat across the band, and set against the reference's RMS. 0 where no line is quiet.
+    makes), taken as flat across the band, and set against the reference's RMS. Where a channel has fewer
+    than ten such lines in the band and ``drive`` is given, the white noise's density is read off the
+    whole record's lines where the drive has nothing (:func:`microvib.records.quiet_noise_density`).
+    0 where no line is quiet.
     """
     r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
-    f = np.fft.rfftfreq(r.shape[0], 1.0 / sample_rate)
+    n = r.shape[0]
+    f = np.fft.rfftfreq(n, 1.0 / sample_rate)
     R, Y = np.fft.rfft(r, axis=0), np.fft.rfft(y, axis=0)
     lines = (f >= band[0]) & (f <= band[1])
     targets = has_target(np.sqrt(np.sum(np.abs(R[lines]) ** 2, axis=0)))     # the channels with an error
+    density = None
     worst = 0.0
     for c in range(r.shape[1]):
         power = np.abs(R[lines, c]) ** 2
         if not targets[c]:
             continue
         empty = power < quiet**2 * power.max()
-        if np.count_nonzero(empty) < 10:
+        if np.count_nonzero(empty) >= 10:
+            noise = np.mean(np.abs(Y[lines, c][empty]) ** 2) * np.count_nonzero(lines)
+        elif drive is not None:
+            if density is None:
+                from .records import quiet_noise_density
+                t = np.arange(n) / sample_rate
+                density = quiet_noise_density(t, drive, y)
+            if not np.isfinite(density[c]):
+                continue
+            noise = n * sample_rate * density[c] ** 2 / 2 * np.count_nonzero(lines)   # E|Y|^2 per line, summed
+        else:
             continue
-        noise = np.mean(np.abs(Y[lines, c][empty]) ** 2) * np.count_nonzero(lines)
         worst = max(worst, float(100 * np.sqrt(noise / power.sum())))
     return worst
 
@@ -108,7 +146,7 @@ class Correction:
 
 
 def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp: float, gain: float = 1.0,
-                    rcond: float = 1e-3) -> Correction:
+                    rcond: float = 1e-3, tone_gains=None, shrink: bool = False) -> Correction:
     """The corrected drive for a tone target.
 
     Parameters
@@ -125,9 +163,14 @@ def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp:
         ``B``, in (0, 1] for a safe step.
     rcond : float
         Singular values below ``rcond`` times the largest are left out of ``H^+``.
+    tone_gains : ndarray (tones,), optional
+        Each tone's share of ``B`` in [0, 1] (:func:`safe_gains`: less where the response is uncertain).
+    shrink : bool
+        Correct each error phasor ``e`` by its share above the measurement's noise, ``max(0, 1 - 2 sigma^2 /
+        |e|^2)`` (Wiener): a step that corrected the noise would put it into the drive.
     """
-    if not 0 < gain <= 1.5:
-        raise RequestError("gain", f"must lie in (0, 1.5], got {gain!r}")
+    check_gain(gain)
+    check_rcond(rcond)
     time = np.asarray(time, dtype=float)
     window = (time[0] + ramp, time[-1] - ramp)
     r = target.amplitudes * np.exp(1j * target.phases)                                # (tones, 6)
@@ -136,17 +179,23 @@ def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp:
     with np.errstate(divide="ignore", invalid="ignore"):
         error_pct = np.where(np.abs(r) > 0, 100 * np.abs(error) / np.abs(r), np.nan)
         floor = np.where(np.abs(r) > 0, 100 * sigma[None, :] / np.abs(r), np.nan)
+    if shrink:          # what is left of the error once its noise is taken out (its expected |e|^2 is 2 sigma^2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            keep_share = np.clip(1.0 - 2.0 * sigma[None, :] ** 2 / np.abs(error) ** 2, 0.0, 1.0)
+        error = error * np.nan_to_num(keep_share)
     dropped, delta = 0, np.zeros_like(error)
     for k in range(target.frequencies.size):
         U, s, Vh = np.linalg.svd(response[k])
         keep = s >= rcond * s[0]
         dropped += int(np.count_nonzero(~keep))
         delta[k] = Vh[keep].conj().T @ ((U[:, keep].conj().T @ error[k]) / s[keep])
-    step = ramped_tones(target.frequencies, gain * delta, time, ramp)
+    shares = np.ones(target.frequencies.size) if tone_gains is None else np.asarray(tone_gains, dtype=float)
+    phasors = gain * shares[:, None] * delta
+    step = ramped_tones(target.frequencies, phasors, time, ramp)
     finite = error_pct[np.isfinite(error_pct)]
     floor = floor[np.isfinite(floor)]
     return Correction(np.asarray(drive, dtype=float) + step, error_pct, float(finite.max()) if finite.size else 0.0,
-                      dropped, float(floor.max()) if floor.size else 0.0, gain * delta)
+                      dropped, float(floor.max()) if floor.size else 0.0, phasors)
 
 
 def ramped_tones(frequencies, phasors, time, ramp: float) -> np.ndarray:
@@ -199,16 +248,17 @@ class SeriesCorrection:
 
 
 def series_correction(time, drive, measured, reference, response_at, *, band: tuple[float, float],
-                      gain: float = 1.0, rcond: float = 1e-3) -> SeriesCorrection:
+                      gain: float = 1.0, rcond: float = 1e-3, line_gains=None) -> SeriesCorrection:
     """The corrected drive for a time-series target, line by line of the record's discrete Fourier transform.
 
-    ``E(f) = R(f) - Y(f)`` over the whole record, ``D_k+1(f) = D_k(f) + B H^+(f) E(f)`` for lines in
+    ``E(f) = R(f) - Y(f)`` over the whole record, ``D_k+1(f) = D_k(f) + B b(f) H^+(f) E(f)`` for lines in
     ``band`` (the band the response is known in, the target's content), nothing outside it. The record
     should start and end at rest (ramped), as planned drives do, so that the transform's circularity does not
-    matter. ``response_at(frequencies) -> (f, 6, 6)`` is drive to measured wrench.
+    matter. ``response_at(frequencies) -> (f, 6, 6)`` is drive to measured wrench; ``line_gains(frequencies)
+    -> (f,)`` in [0, 1], optional, each line's share ``b`` of ``B`` (:func:`safe_gains`).
     """
-    if not 0 < gain <= 1.5:
-        raise RequestError("gain", f"must lie in (0, 1.5], got {gain!r}")
+    check_gain(gain)
+    check_rcond(rcond)
     time = np.asarray(time, dtype=float)
     d, y, r = (np.asarray(a, dtype=float) for a in (drive, measured, reference))
     fs = 1.0 / (time[1] - time[0])
@@ -225,6 +275,8 @@ def series_correction(time, drive, measured, reference, response_at, *, band: tu
     inverse_s = np.where(keep, 1.0 / np.where(keep, sv, 1.0), 0.0)
     projected = np.einsum("fji,fj->fi", U.conj(), E[lines]) * inverse_s
     delta[lines] = np.einsum("fji,fj->fi", Vh.conj(), projected)
+    if line_gains is not None:
+        delta[lines] *= np.clip(np.asarray(line_gains(f[lines]), dtype=float), 0.0, 1.0)[:, None]
     step = np.fft.irfft(gain * delta, n=n, axis=0)
     spectrum = (f, 2 * np.abs(E) / n)
     return SeriesCorrection(d + step, rms, trac, spectrum, dropped)

@@ -29,11 +29,7 @@ cross talk's matrices, and each channel's analog path is one continuous
 system ``H_m H_s H_aa`` followed by the gains. :class:`ContinuousFilter`
 integrates it exactly for an input that is linear between samples and may
 jump at them (a held drive makes the inertial wrench jump at every DAC
-update): the state advances by ``x+ = Phi x + G_a u(t_k+) + G_b u(t_k+1-)``,
-``Phi = e^{Ah}``, ``G_a, G_b`` from the integrals of ``e^{A s} B`` against
-the linear input, computed with one matrix exponential (Van Loan). Run in
-the system's modal coordinates each mode is a first-order recursion, a
-stable ``lfilter`` of any order. :meth:`MeasurementChain.analog_response`
+update), :class:`microvib.lti.DiscreteLTI`. :meth:`MeasurementChain.analog_response`
 is the continuous response ``H(i 2 pi f)``; the rig runs the filters at its
 fine rate, where the linear interpolation of the wrench between fine
 samples costs ``(pi f / f_fine)^2 / 3`` (8e-5 at 610 Hz and 80 kHz).
@@ -49,10 +45,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
-from scipy.linalg import expm
-
 from .errors import ModelError
+from .lti import DiscreteLTI
 
 #: The highest frequency a resonance or filter of the chain may have [Hz] (1 MHz: beyond any force sensor).
 MAX_FILTER_HZ = 1e6
@@ -105,14 +99,15 @@ class ContinuousFilter:
     Parameters
     ----------
     sections : list (channels) of lists of (A, B, C)
-        Each channel's filter as a series of sections; an empty list is a flat channel (the output is the
-        input's value at the sample, just after any jump).
+        Each channel's filter as a series of sections; an empty list is a flat channel: the output is the
+        input's value at the sample, just before any jump there (an ADC that shares the DAC's clock samples
+        before the DAC's output has moved).
     step : float
         The sample interval [s].
 
     The input is taken as linear between samples, from its value just after
     sample ``k`` to its value just before sample ``k + 1``
-    (:meth:`ContinuousFilterRun.run`).
+    (:class:`~microvib.lti.DiscreteLTI`).
     """
 
     def __init__(self, sections, step: float):
@@ -123,23 +118,7 @@ class ContinuousFilter:
                 self.channels.append(None)
                 continue
             A, B, C = _cascade(per_channel)
-            n = A.shape[0]
-            # Van Loan: expm([[A, B, 0], [0, 0, 1], [0, 0, 0]] h) = [[Phi, G0, G1], ...] with
-            # G0 = int_0^h e^{A s} ds B (a constant input) and G1 = int_0^h e^{A (h - s)} B s ds (a ramp).
-            M = np.zeros((n + 2, n + 2))
-            M[:n, :n], M[:n, n], M[n, n + 1] = A, B, 1.0
-            E = expm(M * self.step)
-            Phi, G0, G1 = E[:n, :n], E[:n, n], E[:n, n + 1] / self.step
-            eigenvalues, V = np.linalg.eig(Phi)
-            if np.linalg.cond(V) > 1e8:     # a repeated pole (two equal sections): split it by a rounding-level
-                A = A * (1 + 1e-7 * np.arange(n) / n)[:, None]                   # change, far below any tolerance
-                M[:n, :n] = A
-                E = expm(M * self.step)
-                Phi, G0, G1 = E[:n, :n], E[:n, n], E[:n, n + 1] / self.step
-                eigenvalues, V = np.linalg.eig(Phi)
-            Vinv = np.linalg.inv(V)
-            # modal coordinates xi = V^-1 x: xi_k+1 = lambda xi_k + ga u_k+ + gb u_k+1-, y = Re(c xi)
-            self.channels.append((eigenvalues, Vinv @ (G0 - G1), Vinv @ G1, C @ V))
+            self.channels.append(DiscreteLTI(A, B[:, None], C[None, :], step=step))
 
     def start(self) -> "ContinuousFilterRun":
         return ContinuousFilterRun(self)
@@ -150,9 +129,7 @@ class ContinuousFilterRun:
 
     def __init__(self, filt: ContinuousFilter):
         self.filter = filt
-        k = len(filt.channels)
-        self._state = [None if c is None else np.zeros(c[0].size, dtype=complex) for c in filt.channels]
-        self._last_after = np.zeros(k)          # the input just after the previous block's last sample
+        self._runs = [None if c is None else c.start() for c in filt.channels]
 
     def run(self, after: np.ndarray, before: np.ndarray | None = None) -> np.ndarray:
         """The output at each sample (m, channels) for inputs ``after`` (just after each sample) and ``before``
@@ -160,19 +137,11 @@ class ContinuousFilterRun:
         after = np.asarray(after, dtype=float)
         before = after if before is None else np.asarray(before, dtype=float)
         out = np.empty_like(after)
-        previous = np.concatenate([self._last_after[None], after[:-1]])        # u(t_k-1 +)
-        for c, modes in enumerate(self.filter.channels):
-            if modes is None:
-                out[:, c] = after[:, c]
-                continue
-            lam, ga, gb, cv = modes
-            drive = np.outer(previous[:, c], ga) + np.outer(before[:, c], gb)   # (m, n)
-            xi = np.empty(drive.shape, dtype=complex)
-            for j in range(lam.size):
-                xi[:, j], _ = signal.lfilter([1.0], [1.0, -lam[j]], drive[:, j], zi=[lam[j] * self._state[c][j]])
-            self._state[c] = xi[-1].copy()
-            out[:, c] = (xi @ cv).real
-        self._last_after = after[-1].copy()
+        for c, run in enumerate(self._runs):
+            if run is None:
+                out[:, c] = before[:, c]
+            else:
+                out[:, c] = run.run(after[:, c:c + 1], before[:, c:c + 1])[:, 0]
         return out
 
 
@@ -299,13 +268,24 @@ class MeasurementChain:
     def analog_response(self, frequencies) -> np.ndarray:
         """Complex response (f, channels) of the continuous analog filters, mount, sensor and anti-alias filter,
         ``H(i 2 pi f)`` (no gains, no delay)."""
-        s = 2j * np.pi * np.atleast_1d(np.asarray(frequencies, dtype=float))
-        out = np.ones((s.size, self.channels), dtype=complex)
-        for c in range(self.channels):
-            for A, B, C in self._sections(c):
-                n = A.shape[0]
-                resolvent = s[:, None, None] * np.eye(n)[None] - A[None]
-                out[:, c] *= np.linalg.solve(resolvent, np.broadcast_to(B[:, None], (s.size, n, 1)))[:, :, 0] @ C
+        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        s = 2j * np.pi * f
+        common = self.mount_response(f)
+        if self.anti_alias_hz is not None:
+            wc, order = 2 * np.pi * self.anti_alias_hz, int(self.anti_alias_order)
+            for k in range(order // 2):
+                zeta = np.sin(np.pi * (2 * k + 1) / (2 * order))
+                common = common * wc**2 / (s**2 + 2 * zeta * wc * s + wc**2)
+            if order % 2:
+                common = common * wc / (s + wc)
+        out = np.repeat(common[:, None], self.channels, axis=1)
+        if self.natural_frequency is not None:
+            pairs = np.stack([self.natural_frequency, self.damping_ratio], axis=1)
+            for fn, zeta in np.unique(pairs, axis=0):        # alike sensors: one response
+                wn = 2 * np.pi * fn
+                sensor = wn**2 / (s**2 + 2 * zeta * wn * s + wn**2)
+                same = np.all(pairs == (fn, zeta), axis=1)
+                out[:, same] *= sensor[:, None]
         return out
 
     def mount_response(self, frequencies) -> np.ndarray:
@@ -345,6 +325,8 @@ class MeasurementRun:
             raise ValueError(f"values must have shape (m, {chain.channels}), got {x.shape}")
         if self._filters is not None:                                           # 1, 3, 5: the analog filters
             x = self._filters.run(x, before)
+        elif before is not None:            # flat: the value at the sample, before a jump there (ContinuousFilter)
+            x = np.array(before, dtype=float, copy=True)
         x = (x * (1.0 + chain.sensitivity_error)) @ chain.cross_talk.T          # 4. gains and cross talk
         sigma = chain.noise_density * np.sqrt(0.5 * chain.sample_rate)          # 6. white noise at the ADC
         if np.any(sigma > 0):

@@ -32,8 +32,9 @@ same with a :class:`~microvib.model.Simulator` as the truth:
    the stated density, and the latency.
 
 With no analog filter at all, the ADC reads the wrench at each DAC update
-just after the update; the held force's staircase then shows in the samples
-as the force's own samples, and the hold's ``sinc(f/fs) exp(-i pi f/fs)``
+just before the update (it shares the DAC's clock, and the DAC's output has
+not moved yet); the held force's staircase then shows in the samples as the
+force's previous samples, a whole sample late, and the hold's ``sinc(f/fs)``
 only in the part of the wrench that the machine smooths (below and about its
 suspension modes). Behind any filter the measured tones carry the hold, as
 on hardware.
@@ -177,8 +178,16 @@ class VirtualRig:
         gains = analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]                     # C diag(1 + e)
         h = analog.analog_response(f)                                                           # (f, k)
         delay = np.exp(-2j * np.pi * f * digital.latency_samples / sample_rate)
-        chain = np.einsum("ik,kj,fj,jl->fil", W, gains, h, P)
+        chain = ((W @ gains)[None] * h[:, None, :]) @ P
         return chain * delay[:, None, None]
+
+    def chain_gains(self) -> np.ndarray:
+        """The chain's static part (6, 6), ``W C diag(1 + e) P``: the measured wrench per wrench on the mount
+        where the analog filters pass with unit gain."""
+        analog = self._chains(20_000.0)[0]
+        P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T
+        W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T
+        return W @ (analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]) @ P
 
     def response(self, frequencies, sample_rate: float) -> np.ndarray:
         """Small-motion response (f, 6, 6) from the drive to the measured wrench at ``sample_rate``.
@@ -324,3 +333,18 @@ class VirtualRig:
             start = float(time[-1])
             history_t = np.concatenate([history_t, time])[-keep_before:]
             history_d = np.concatenate([history_d, drive])[-keep_before:]
+
+
+class RigPlayer:
+    """The virtual rig as a :class:`Player` whose noise differs from play to play, as hardware's: drawn from the
+    rig's seed and the drive's bytes (the same drive, the same measurement)."""
+
+    def __init__(self, rig: VirtualRig):
+        self.rig = rig
+
+    def play(self, time, drive):
+        import dataclasses
+        import hashlib
+        digest = hashlib.sha256(np.ascontiguousarray(drive, dtype=float).tobytes()).hexdigest()
+        seed = int(hashlib.sha256(f"{self.rig.seed}:{digest}".encode()).hexdigest()[:15], 16)
+        return dataclasses.replace(self.rig, seed=seed).play(time, drive)

@@ -320,8 +320,13 @@ def _integrate_fixed(model, force, time, y0, substeps, progress, carry=None, coi
     held = isinstance(force, HeldDrive)
     if held and not np.isclose(force.dt, step * substeps, rtol=1e-9):
         raise RequestError("time", "a held drive is simulated on its own sample times")
-    results = compiled.integrate_fixed_step(model, y0, forces, step, substeps, carry=carry, held=held,
-                                            actuators=coils)
+    try:
+        results = compiled.integrate_fixed_step(model, y0, forces, step, substeps, carry=carry, held=held,
+                                                actuators=coils)
+    except (ZeroDivisionError, FloatingPointError):     # the kernel's solve met a singular pose: far out of range
+        raise MicrovibError(f"the drive moves the platform beyond {model.max_translation:.3g} m or "
+                            f"{MAX_ROTATION:g} rad (the integration broke down): it is far too large for the "
+                            "model") from None
     state = results[0]
     translation = np.max(np.abs(state[:, :3]), axis=1)
     rotation = np.max(np.abs(state[:, 3:6]), axis=1)

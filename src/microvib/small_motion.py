@@ -86,3 +86,48 @@ def drive_response(model: Simulator, frequencies) -> np.ndarray:
     if model.actuators is not None:
         return command_response(model, frequencies)
     return frequency_response(model, frequencies) * model.force_gain[None, None, :]
+
+
+def state_space(model: Simulator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The small-motion model as a continuous state space ``(A, B, C, D)`` from the drive to the base wrench.
+
+    The state is ``[x, x']`` (the pose's change and its rate, eqs. 43, 48) and, where the coils' currents
+    follow their own equation, the six currents: ``M x'' + C x' + K x = J^T F``, the wrench ``Theta x''``
+    (eq. 68, our sign). The leg force ``F`` is ``diag(force_gain) u`` for a drive of leg forces, ``K G u``
+    for an ideal current amplifier, ``K i`` with ``i' = 2 pi f_c (G u - i)`` behind a current loop of
+    bandwidth ``f_c``, and ``K i`` with ``L i' = G u - R i - K J x'`` behind a voltage amplifier. Its
+    frequency response is
+    :func:`drive_response` (tested); :class:`microvib.lti.DiscreteLTI` runs it on a record.
+    """
+    M, Cd, K, J = _small_motion_matrices(model)
+    Theta = wrench_matrix(model)
+    coils = model.actuators
+    n = 6
+    Fu = np.zeros((6, 6))                 # force from the command
+    Fi = np.zeros((6, 0))                 # force from the current states
+    Iv, Iu, Ii = np.zeros((0, 6)), np.zeros((0, 6)), np.zeros((0, 0))
+    if coils is None:
+        Fu = np.diag(model.force_gain)
+    elif coils.amplifier == "current" and coils.current_bandwidth is None:
+        Fu = np.diag(coils.force_constant * coils.amplifier_gain)
+    elif coils.amplifier == "current":
+        wc = 2 * np.pi * coils.current_bandwidth
+        Fi = np.diag(coils.force_constant)
+        Iu, Ii, Iv = wc * np.diag(coils.amplifier_gain), -wc * np.eye(6), np.zeros((6, 6))
+    else:
+        Kf, R, L, G = coils.force_constant, coils.resistance, coils.inductance, coils.amplifier_gain
+        Fi = np.diag(Kf)                  # a voltage amplifier's coils have inductance (Actuators checks)
+        Iu, Ii, Iv = np.diag(G / L), -np.diag(R / L), -(Kf / L)[:, None] * J
+    c = Fi.shape[1]
+    Minv = np.linalg.inv(M)
+    # x'' = M^-1 (J^T (Fi i + Fu u) - C x' - K x)
+    acc_x, acc_v = -Minv @ K, -Minv @ Cd
+    acc_i, acc_u = Minv @ J.T @ Fi, Minv @ J.T @ Fu
+    A = np.zeros((2 * n + c, 2 * n + c))
+    A[:n, n:2 * n] = np.eye(n)
+    A[n:2 * n, :n], A[n:2 * n, n:2 * n], A[n:2 * n, 2 * n:] = acc_x, acc_v, acc_i
+    A[2 * n:, n:2 * n], A[2 * n:, 2 * n:] = Iv, Ii
+    B = np.zeros((2 * n + c, 6))
+    B[n:2 * n], B[2 * n:] = acc_u, Iu
+    C = Theta @ np.concatenate([acc_x, acc_v, acc_i], axis=1)
+    return A, B, C, Theta @ acc_u

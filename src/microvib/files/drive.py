@@ -20,7 +20,7 @@ import numpy as np
 
 from ..config import LoadedModel
 from ..errors import RequestError
-from ..planning import (DriveMonitor, ExactPlanStream, compensate_zero_order_hold, plan_exact,
+from ..planning import (DriveMonitor, ExactPlanStream, plan_exact,
                         plan_frequency_domain, plan_paper)
 from ..planning.commands import commands_for_plan, force_commands
 from ..planning.limits import check_drive_limits
@@ -35,7 +35,7 @@ PLANNERS = {"exact": plan_exact, "paper": plan_paper, "frf": plan_frequency_doma
 
 def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, method: str = "exact",
                         sample_rate: float = 20_000.0, duration: float = 1.0, ramp: float = 0.1,
-                        zoh: bool = False, washout: float | None = None,
+                        zoh: bool = False, drive_path=None, washout: float | None = None,
                         progress: StageProgress | None = None, notes: dict | None = None) -> dict:
     """Plan ``target`` on ``loaded``'s model and write the drive to ``path`` with its sidecar.
 
@@ -56,6 +56,9 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
         Divide the drive's spectrum by a zero-order hold's response
         (:func:`microvib.planning.compensate_zero_order_hold`); the limits
         are checked on the compensated signal that is written.
+    drive_path : DrivePath, optional
+        A drive path (hold and delay) to compensate instead, as a model file's ``[drive]`` declares it or
+        ``calibrate`` fits it (:meth:`microvib.drive_path.DrivePath.compensate`).
     washout : float, optional
         Exact method only: time scale of the rest-to-rest correction. [s]
     progress : callable, optional
@@ -82,7 +85,11 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
     provenance = target_provenance(target_path)
     monitor = DriveMonitor(model, getattr(target, "frequencies", None))
     coil_peaks = {}
-    if method == "exact" and not zoh and model.actuators is None:
+    if zoh and drive_path is None:
+        from ..drive_path import DrivePath
+        drive_path = DrivePath("zoh")
+    compensated = drive_path is not None and (drive_path.hold != "none" or drive_path.delay != 0.0)
+    if method == "exact" and not compensated and model.actuators is None:
         stream = ExactPlanStream(model, target, sample_rate=sample_rate, duration=duration, ramp=ramp,
                                  washout=washout, progress=progress)
         write_drive_stream(path, stream, monitor)
@@ -94,14 +101,14 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
         if model.actuators is not None:  # the commands that give the planned forces (force rate from its spline)
             monitor.update(result.trajectory)
             commands, currents, voltages = commands_for_plan(model, result.trajectory)
-            if zoh:                      # the DAC holds the commands: compensated on them, limits on what is held
-                commands = compensate_zero_order_hold(commands, sample_rate)
+            if compensated:              # the path acts on the commands: compensated on them, limits on them
+                commands = drive_path.compensate(commands, sample_rate)
                 check_drive_limits(model, result.time, commands)
             write_columns(path, COMMAND_COLUMNS, result.time, commands)
             coil_peaks = {"peak_command_v": np.max(np.abs(commands), axis=0), "peak_current_a":
                           np.max(np.abs(currents), axis=0), "peak_voltage_v": np.max(np.abs(voltages), axis=0)}
         else:
-            forces = compensate_zero_order_hold(result.leg_forces, sample_rate) if zoh else result.leg_forces
+            forces = drive_path.compensate(result.leg_forces, sample_rate) if compensated else result.leg_forces
             monitor.update(dataclasses.replace(result.trajectory, leg_forces=forces))   # what the legs give
             write_columns(path, LEG_COLUMNS, result.time, force_commands(model, forces))
         samples, diagnostics, planned_duration = result.time.size, result.diagnostics, result.duration
@@ -109,8 +116,11 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
         "kind": "microvib drive", "model": loaded.source, "model_sha256": loaded.sha256, **provenance,
         "method": method, "sample_rate_hz": sample_rate, "duration_s": planned_duration, "ramp_s": ramp,
         "washout_s": washout, "samples": samples, "columns": ["time"] + list(drive_columns(model)),
-        "zero_order_hold_compensated": zoh,
-        "reconstruction": "quintic interpolating spline between samples" if not zoh else "zero-order hold",
+        "zero_order_hold_compensated": bool(compensated and drive_path.hold == "zoh"),
+        "drive_path": None if drive_path is None else {"hold": drive_path.hold, "delay_s": drive_path.delay,
+                                                       "compensated": compensated},
+        "reconstruction": ("quintic interpolating spline between samples"
+                           if drive_path is None or drive_path.hold == "none" else "zero-order hold"),
         "legs": [leg | {k: float(v[i]) for k, v in coil_peaks.items()} for i, leg in enumerate(monitor.summary())],
         "drive_kind": "amplifier commands [V]" if model.actuators is not None else "leg forces [N]",
         "diagnostics": diagnostics, **(notes or {}),

@@ -60,11 +60,14 @@ def check_outputs(inputs: dict, outputs: dict) -> None:
     """Refuse, before any work, outputs that would overwrite an input or each other.
 
     ``inputs`` and ``outputs`` map a description (``"--drive"``,
-    ``"sidecar of --out"``) to a path (or None, skipped). A path that is the
-    same file as another, through a symbolic or hard link too, raises
-    :class:`OutputError` naming both.
+    ``"sidecar of --out"``) to a path (or None, skipped). Each input's
+    sidecar (``DRIVE.json`` beside ``DRIVE.csv``) is an input too: it holds
+    the input's provenance. A path that is the same file as another, through
+    a symbolic or hard link too, raises :class:`OutputError` naming both.
     """
     ins = [(name, Path(p)) for name, p in inputs.items() if p is not None]
+    ins += [(f"the sidecar of {name}", path.with_suffix(".json")) for name, path in list(ins)
+            if path.suffix != ".json"]
     outs = [(name, Path(p)) for name, p in outputs.items() if p is not None]
     for k, (name, path) in enumerate(outs):
         for other, other_path in ins + outs[:k]:

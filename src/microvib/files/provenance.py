@@ -45,16 +45,49 @@ def target_provenance(target_path) -> dict:
     return {"target": name, "target_sha256": target_sha256(target_path)}
 
 
+def file_sha256(path) -> str:
+    """SHA-256 of a file's bytes, read in blocks."""
+    import hashlib
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise InputFileError(str(path), f"cannot read: {exc.strerror or exc}") from None
+    return digest.hexdigest()
+
+
 def wrench_provenance(drive_path, loaded, engine: str) -> dict:
-    """The sidecar fields of a wrench computed from ``drive_path``: engine, model, and the drive's target and ramp.
+    """The sidecar fields of a wrench computed from ``drive_path``: engine, model, the drive (path and SHA-256)
+    and its target and ramp.
 
     ``loaded`` is the :class:`~microvib.config.LoadedModel` the wrench was computed with.
     """
     drive_meta = read_sidecar(drive_path)
     return {"kind": "microvib wrench", "engine": engine, "drive": str(Path(drive_path).resolve()),
-            "model": loaded.source, "model_sha256": loaded.sha256,
+            "drive_sha256": file_sha256(drive_path), "model": loaded.source, "model_sha256": loaded.sha256,
             "target": drive_meta.get("target"), "target_sha256": drive_meta.get("target_sha256"),
             "ramp_s": drive_meta.get("ramp_s")}
+
+
+def check_played(drive, measured) -> None:
+    """Refuse a measurement whose sidecar says it is the play of another drive than ``drive``.
+
+    The sidecar records the drive's SHA-256 (and path); a measurement with no sidecar, or one that records no
+    drive, is taken as given.
+    """
+    meta = read_sidecar(measured)
+    recorded, recorded_hash = meta.get("drive"), meta.get("drive_sha256")
+    if recorded is None and recorded_hash is None:
+        return
+    if recorded_hash is not None:
+        if file_sha256(drive) != recorded_hash:
+            raise InputFileError(str(measured), f"its sidecar says it is the play of {recorded}, not of {drive} "
+                                                "(the drives' contents differ): give the drive it was measured with")
+    elif not same_file(recorded, drive) and Path(recorded).is_file():
+        raise InputFileError(str(measured), f"its sidecar says it is the play of {recorded}, not of {drive}: give "
+                                            "the drive it was measured with")
 
 
 def wrench_provenance_chain(wrench) -> dict:

@@ -321,16 +321,36 @@ def read_drive(path):
     return read_time_series(path, LEG_COLUMNS)
 
 
+#: The largest wrench a measurement may hold [N, N m]: a micro-vibration simulator's are mN to N.
+MAX_WRENCH = 1e6
+
+
 def read_wrench(path):
-    """Read ``time,Fx,...,Mz``; returns (time (n,), wrench (n, 6))."""
-    return read_time_series(path, CHANNELS)
+    """Read ``time,Fx,...,Mz``; returns (time (n,), wrench (n, 6)).
+
+    A value beyond :data:`MAX_WRENCH` is refused, naming its line and column: no micro-vibration simulator
+    measures it, and a transform of it would be inf.
+    """
+    reader = SeriesReader(path, CHANNELS)
+    blocks = list(reader.blocks())
+    time, values = np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
+    bad = np.argwhere(np.abs(values) > MAX_WRENCH)
+    if bad.size:
+        row, col = (int(v) for v in bad[0])
+        raise InputFileError(str(path), f"{values[row, col]:.4g} is beyond any micro-vibration wrench "
+                                        f"(|value| <= {MAX_WRENCH:g} N or N m)", line=reader._line_of(row),
+                             column=CHANNELS[col])
+    return time, values
 
 
 def read_played(drive, measured, model):
     """A drive file in ``model``'s units and the wrench measured while it played: ``(time, drive, measured)``.
 
-    Raises :class:`~microvib.errors.InputFileError` naming ``measured`` when its samples are not at the drive's times.
+    Raises :class:`~microvib.errors.InputFileError` naming ``measured`` when its samples are not at the drive's
+    times, or when its sidecar says it is the play of another drive (:func:`~microvib.files.provenance.check_played`).
     """
+    from .provenance import check_played
+    check_played(drive, measured)
     blocks = list(SeriesReader(drive, drive_columns(model)).blocks())
     time, u = np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
     measured_time, y = read_wrench(measured)

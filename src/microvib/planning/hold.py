@@ -1,15 +1,16 @@
-"""Zero-order hold: pre-compensating a drive for a DAC that holds each sample."""
+"""Zero-order hold: pre-compensating a drive for a DAC that holds each sample.
+
+The hold is one kind of drive path (:mod:`microvib.drive_path`, where its response is written once);
+this is its compensation alone, for ``plan --zoh``.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..drive_path import DrivePath, zero_order_hold_response
 
-def zero_order_hold_response(frequencies, sample_rate: float) -> np.ndarray:
-    """A zero-order hold's response ``H(f) = sinc(f/fs) exp(-i pi f/fs)`` at ``frequencies`` [Hz]: the gain
-    ``sinc`` and a lag of half a sample."""
-    f = np.asarray(frequencies, dtype=float)
-    return np.sinc(f / sample_rate) * np.exp(-1j * np.pi * f / sample_rate)
+__all__ = ["compensate_zero_order_hold", "zero_order_hold_response"]
 
 
 def compensate_zero_order_hold(forces: np.ndarray, sample_rate: float) -> np.ndarray:
@@ -18,8 +19,7 @@ def compensate_zero_order_hold(forces: np.ndarray, sample_rate: float) -> np.nda
     A zero-order hold passes a tone at ``f`` with gain ``sinc(f/fs)`` and a
     lag of half a sample, ``H(f) = sinc(f/fs) exp(-i pi f/fs)``; dividing the
     drive's spectrum by ``H`` makes the held signal's baseband content equal
-    the plan. The drive starts and ends at rest, so the FFT's periodic
-    extension adds no jump.
+    the plan (:meth:`microvib.drive_path.DrivePath.compensate`).
 
     Parameters
     ----------
@@ -28,7 +28,4 @@ def compensate_zero_order_hold(forces: np.ndarray, sample_rate: float) -> np.nda
     sample_rate : float
         [Hz]
     """
-    n = forces.shape[0]
-    spectrum = np.fft.rfft(forces, axis=0)
-    f = np.fft.rfftfreq(n, 1.0 / sample_rate)
-    return np.fft.irfft(spectrum / zero_order_hold_response(f, sample_rate)[:, None], n=n, axis=0)
+    return DrivePath("zoh").compensate(forces, sample_rate)
