@@ -62,7 +62,7 @@ def test_excite_refuses_a_level_beyond_the_limits(tmp_path):
     from tests_helpers import model_with
     config = model_with(tmp_path, "max_force = 0.05")
     r = CliRunner().invoke(app, ["excite", "--config", str(config), "--sample-rate", "5000", "--duration", "1",
-                                 "--level", "0.05", "--out", str(tmp_path / "e.csv")])
+                                 "--ramp", "0.2", "--level", "0.05", "--out", str(tmp_path / "e.csv")])
     assert r.exit_code == 2 and "exceeds max_force" in r.output and not (tmp_path / "e.csv").exists()
 
 

@@ -22,7 +22,9 @@ parameters ``p``:
   ``[actuators]`` each coil's force constant;
 * the platform's mass, centroid and principal inertias, the legs' mass (one
   factor for both parts of all six), the legs' stiffness and damping;
-* with a declared measuring chain, each channel's sensitivity and, where it
+* with a declared measuring chain, the matrix that the acquisition makes of
+  the wrench (its channels' sensitivities and cross talk, as they add up at
+  the wrench: ``y = O w``, 36 entries about the identity) and, where it
   declares a sensor resonance or a mount resonance, their frequency and
   damping ratio;
 * the drive path's delay, a nuisance parameter without a prior (no machine
@@ -92,6 +94,8 @@ RECORD_FLOOR = 2e-3
 MODE_MARGIN = 3.0
 #: Lines whose smallest multiple coherence is below this are left out of the fit.
 MIN_COHERENCE = 0.5
+#: Another hold than the design's is chosen only when its chi-square is below the design's over this.
+HOLD_MARGIN = 1.02
 #: The coarse delay search covers +- this [s] (and at most 0.45 over the line spacing).
 MAX_COARSE_DELAY = 0.05
 
@@ -101,6 +105,7 @@ DEFAULT_PRIORS = {
     "joint_position": 0.5e-3, "platform_mass": 0.05, "platform_inertia": 0.05, "leg_mass": 0.05,
     "stiffness": 0.10, "damping": 5.0, "force_gain": 0.03, "sensitivity": 0.01, "platform_com": 2e-3,
     "natural_frequency": 0.10, "damping_ratio": 0.5, "mount_frequency": 0.3, "mount_damping_ratio": 1.0,
+    "cross_talk": 0.005,
 }
 
 
@@ -218,8 +223,8 @@ class Calibration:
         """The declared ``[measurement]`` table with the fitted sensitivities and resonances in it (a calibrated
         rig file's)."""
         table, rig = dict(declared), self.rig
-        if any(p.name.startswith("measurement.sensitivity") for p in self.parameters):
-            table["sensitivity"] = np.broadcast_to(rig.sensitivity_error, (rig.channels,)).tolist()
+        if any(p.name.startswith("measurement.output_matrix") for p in self.parameters):
+            table["output_matrix"] = rig._output.tolist()
         if rig.natural_frequency is not None:
             table["natural_frequency"] = float(np.mean(rig.natural_frequency))
             table["damping_ratio"] = float(np.mean(rig.damping_ratio))
@@ -310,9 +315,18 @@ class _Parametrisation:
         chain = design_rig._chains(20_000.0)[0]
         self.sensitivity = (design_rig.plate is not None or design_rig.anti_alias_hz is not None
                             or design_rig.natural_frequency is not None)
-        if self.sensitivity:            # a declared measuring chain: its channels' sensitivities
-            params += [Parameter(f"measurement.sensitivity[{c + 1}]", float(chain.sensitivity_error[c]),
-                                 tol["sensitivity"], "") for c in range(design_rig.channels)]
+        if self.sensitivity:            # a declared measuring chain: the sensitivities and cross talk at the wrench
+            # a channel's cross talk reaches the wrench through the plate's lever arms: between a force and a
+            # moment the entry is per metre (or metres), its spread the cross talk over (or times) a lever arm
+            # of the machine's size, the base joints' radius
+            lever = float(np.mean(np.linalg.norm(sim.base_joints[:, :2], axis=1)))
+            scale = np.array([1.0, 1.0, 1.0, lever, lever, lever])
+            units = ("", "1/m", "m")
+            O = design_rig._output
+            params += [Parameter(f"measurement.output_matrix[{i + 1},{j + 1}]", float(O[i, j]),
+                                 tol["sensitivity"] if i == j else tol["cross_talk"] * scale[i] / scale[j],
+                                 units[0 if (i < 3) == (j < 3) else (1 if i < 3 else 2)])
+                       for i in range(6) for j in range(6)]
         self.resonance = chain.natural_frequency is not None
         if self.resonance:              # one resonance for all channels (the sensors are alike)
             fn, zeta = float(np.mean(chain.natural_frequency)), float(np.mean(chain.damping_ratio))
@@ -376,8 +390,8 @@ class _Parametrisation:
         chain = {}
         m = self.mechanical
         if self.sensitivity:
-            chain["sensitivity_error"] = p[m:m + self.design.channels]
-            m += self.design.channels
+            chain["output_matrix"] = p[m:m + 36].reshape(6, 6)
+            m += 36
         if self.resonance:
             chain["natural_frequency"], chain["damping_ratio"] = p[m], p[m + 1]
             m += 2
@@ -634,6 +648,9 @@ def calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, fl
         else:
             tried[hold] = (None, shape, None)
     hold = min(tried, key=lambda h: tried[h][0] if tried[h][0] is not None else 0.0)
+    if design_path.hold in tried and tried[design_path.hold][0] is not None \
+            and tried[design_path.hold][0] <= HOLD_MARGIN * tried[hold][0]:
+        hold = design_path.hold             # the design's own hold, unless another fits clearly better
     _, shape, solution = tried[hold]
     z0 = start_of(shape) if solution is None else solution.x
     findings = []

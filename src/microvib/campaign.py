@@ -76,6 +76,7 @@ class CampaignFolder:
                 raise MicrovibError(f"--out {self.path}: holds a finished campaign; choose another folder")
             self.previous = state
         self.written: list[str] = []
+        self.made = False
         self.live = False                   # once a play was made anew, no later one is taken from before
         self.columns: tuple = ()            # the drive files' columns (the design's drive kind)
 
@@ -86,6 +87,7 @@ class CampaignFolder:
             raise MicrovibError(f"--out {self.path}: holds an unfinished campaign of another design, target or "
                                 "settings; choose another folder, or give the options it was started with")
         self.identity = identity
+        self.made = not self.path.exists()
         self.path.mkdir(parents=True, exist_ok=True)
         self._mark("running")
 
@@ -126,9 +128,18 @@ class CampaignFolder:
         return " and ".join(parts)
 
     def fail(self, reason: str) -> None:
-        """Mark the campaign as stopped short (it can be taken up again)."""
-        if (self.path / MARKER).is_file():
-            self._mark("failed", reason)
+        """Mark the campaign as stopped short (it can be taken up again); where it has measured nothing, take
+        back what it made (the marker, and the folder if it made it)."""
+        if not (self.path / MARKER).is_file():
+            return
+        if not self.kept():
+            if self.previous is None:
+                (self.path / MARKER).unlink()
+                with contextlib.suppress(OSError):
+                    if self.made:
+                        self.path.rmdir()
+            return
+        self._mark("failed", reason)
 
     def finish(self) -> None:
         """Mark the campaign done; remove the files of the run before that this one did not write again."""

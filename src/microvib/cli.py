@@ -813,7 +813,11 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
                                                           "(chi-square far above 1, a parameter on its bound)."),
              player_timeout: float = typer.Option(600.0, "--player-timeout",
                                                   help="Seconds one play of --player may take before it is "
-                                                       "stopped [s].")):
+                                                       "stopped [s]."),
+             engine: bool = typer.Option(False, "--engine", help="Play the rig's machine in the MuJoCo engine "
+                                         "instead of the virtual rig: no hold (the engine reads the drive by "
+                                         "spline), its own integrator, the rig's noise on the wrench and its delay "
+                                         "and latency; needs the optional extra.")):
     """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
 
     The calibration fits the drive path (hold, delay) and the mechanics to the
@@ -836,6 +840,8 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     import math
     from importlib import resources
 
+    import numpy as np
+
     from .campaign import CampaignFolder, CampaignSettings, run_campaign
     from .config import declared_chain, load_model, load_rig
     from .players import CommandPlayer
@@ -843,6 +849,8 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
 
     if rig is not None and player is not None:
         raise MicrovibError("give --rig or --player, not both")
+    if engine and player is not None:
+        raise MicrovibError("--engine plays a rig's machine in the engine: give --rig, not --player")
     if not (iterations >= 1):
         raise MicrovibError(f"--iterations must be at least 1, got {iterations}")
     for name, value in (("--tolerance", tolerance), ("--phase-tolerance", phase_tolerance),
@@ -857,7 +865,11 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
                                 excitation_level=level, duration=duration, max_duration=max_duration,
                                 iterations=iterations, tolerance_pct=tolerance, tolerance_deg=phase_tolerance,
                                 gain=gain, accept_calibration=accept_calibration, excitation_band=(2.0, band_top))
-    settings.check()                        # every option before any work or any folder
+    try:                                    # every option before any work or any folder
+        settings.check()
+    except RequestError as exc:             # the settings' names, as the options spell them
+        names = {"excitation_level": "level", "tolerance_pct": "tolerance", "tolerance_deg": "phase_tolerance"}
+        raise RequestError(names.get(exc.parameter, exc.parameter), exc.message) from None
     folder = CampaignFolder(out)            # refuses a folder that holds anything but this campaign's leftovers
     design = load_model(config)
     chain = None
@@ -873,10 +885,21 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
             what = {True: "amplifier commands [V]", False: "leg forces [N]"}
             raise MicrovibError(f"the design's drive is {what[design_kind]} but the rig {rig_path} takes "
                                 f"{what[rig_kind]}: both must have [actuators], or neither")
-        play = RigPlayer(loaded_rig.rig)
-        if chain is None:
-            chain = declared_chain(loaded_rig.model.values.get("measurement", {}))
-        typer.echo(f"playing on the rig {rig_path}", err=True)
+        if engine:
+            from .engine import EnginePlayer
+            r = loaded_rig.rig
+            density = np.broadcast_to(np.asarray(r.noise_density, dtype=float), (r.channels,))
+            if r.plate is not None:        # the plate's channel noise as the wrench's (the makers' formulae)
+                W = r.plate.wrench_from_channels(np.eye(8)).T
+                density = np.sqrt((W**2) @ density**2)
+            play = EnginePlayer(r.machine, noise_density=density, delay=r.path.delay + r.latency, seed=r.seed)
+            chain = {}                     # the engine measures the wrench itself
+            typer.echo(f"playing {rig_path}'s machine in the MuJoCo engine", err=True)
+        else:
+            play = RigPlayer(loaded_rig.rig)
+            if chain is None:
+                chain = declared_chain(loaded_rig.model.values.get("measurement", {}))
+            typer.echo(f"playing on the rig {rig_path}", err=True)
     tgt = _load_target(target, design.simulator)
     try:
         summary = run_campaign(folder, design, play, tgt, chain_table=chain, settings=settings,

@@ -517,6 +517,7 @@ MEASUREMENT_KEYS = {
     "kind": "", "sensitivity": "relative", "cross_talk": "", "natural_frequency": "Hz", "damping_ratio": "",
     "noise_density": "N/sqrt(Hz), N m/sqrt(Hz)", "anti_alias_hz": "Hz", "anti_alias_order": "", "latency": "s",
     "oversampling": "", "seed": "", "plate": "", "mount_frequency": "Hz", "mount_damping_ratio": "",
+    "output_matrix": "",
 }
 
 
@@ -575,6 +576,11 @@ def rig_from_table(simulator: Simulator, table: dict, path=None):
             raise ModelError("measurement.cross_talk", f"must be a {channels}x{channels} matrix, got shape "
                                                        f"{matrix.shape}")
         options["cross_talk"] = matrix
+    if "output_matrix" in table:
+        matrix = _array("measurement", "output_matrix", table["output_matrix"], "a 6x6 matrix")
+        if matrix.shape != (6, 6):
+            raise ModelError("measurement.output_matrix", f"must be a 6x6 matrix, got shape {matrix.shape}")
+        options["output_matrix"] = matrix
     for key in ("anti_alias_hz", "latency", "mount_frequency", "mount_damping_ratio"):
         if key in table:
             options[key] = _number("measurement", key, table[key])
@@ -613,6 +619,8 @@ TOLERANCE_KEYS = {
     "force_gain": ("relative", "each leg's actual over commanded force (with [actuators]: its force constant), "
                                "uniform within 1 +- this"),
     "sensitivity": ("relative", "each measured channel's gain error, uniform within +- this"),
+    "cross_talk": ("relative", "each channel's pick-up of each other channel, uniform within +- this (drawn "
+                               "into [measurement] cross_talk)"),
     "platform_com": ("m", "the platform's centroid moved this far, in a random direction"),
     "natural_frequency": ("relative", "the measuring chain's sensor resonance, uniform within +- this"),
     "damping_ratio": ("relative", "the sensor resonance's damping ratio, uniform within +- this"),
@@ -641,8 +649,8 @@ def read_tolerances(path) -> tuple[dict, dict]:
 
 def declared_chain(table: dict) -> dict:
     """What an acquisition declares of its chain: a ``[measurement]`` table without the channels' sensitivity
-    errors and cross talk (a calibration's to find, not to be told)."""
-    return {k: v for k, v in table.items() if k not in ("sensitivity", "cross_talk")}
+    errors, cross talk and output matrix (a calibration's to find, not to be told)."""
+    return {k: v for k, v in table.items() if k not in ("sensitivity", "cross_talk", "output_matrix")}
 
 
 def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
@@ -692,6 +700,11 @@ def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
     if "platform_com" in t:
         d = rng.normal(size=3)
         com = com + t["platform_com"] * d / np.linalg.norm(d)
+    if "cross_talk" in t:
+        given = np.asarray(measurement.get("cross_talk", np.eye(channels)), dtype=float)
+        drawn = rng.uniform(-1, 1, (channels, channels)) * t["cross_talk"]
+        np.fill_diagonal(drawn, 0.0)
+        measurement["cross_talk"] = (given + drawn).tolist()
     for key in ("natural_frequency", "damping_ratio"):
         if key in t:
             if key not in measurement:

@@ -401,3 +401,55 @@ def engine_state(model: Simulator, pose) -> np.ndarray:
         qpos[:, 8 + 3 * i] = np.arcsin(np.clip(local[:, 0], -1, 1))
         qpos[:, 9 + 3 * i] = kin.leg_lengths[:, i] - model.nominal_leg_lengths[i]
     return qpos
+
+
+class EnginePlayer:
+    """A machine as built played in the MuJoCo engine: a :class:`~microvib.rig.Player` that shares nothing with
+    microvib's own dynamics, for the loop's tests on machines it was not built from.
+
+    The engine reads the drive between samples by the quintic spline (no hold: a smooth DAC); ``delay`` [s]
+    (fractional in samples) is applied to the drive by its transform (the drive starts and ends at rest); the
+    engine's mount sensors give the wrench at every sample (one step per sample, RK4), to which white noise of
+    one-sided ``noise_density`` per channel is added, drawn from ``seed`` and the drive's bytes (another
+    drive, other noise; the same drive, the same measurement).
+
+    Parameters
+    ----------
+    machine : Simulator
+        The truth (e.g. ``load_rig(FILE).rig.machine``, a drawn rig's).
+    noise_density : float or ndarray (6,)
+        [N/sqrt(Hz), N m/sqrt(Hz)]
+    delay : float
+        [s], not negative.
+    mount : (float, float), optional
+        A mount resonance between the machine and its sensors, ``(frequency [Hz], damping ratio)``, on every
+        axis of the wrench (:class:`~microvib.measurement.MeasurementChain`, at the sample rate).
+    seed : int
+    """
+
+    def __init__(self, machine: Simulator, *, noise_density=0.0, delay: float = 0.0, mount=None, seed: int = 0):
+        if not (np.isfinite(delay) and delay >= 0):
+            raise MicrovibError(f"the engine player's delay must be zero or positive, got {delay!r}")
+        self.machine, self.delay, self.seed, self.mount = machine, float(delay), int(seed), mount
+        self.noise_density = np.broadcast_to(np.asarray(noise_density, dtype=float), (6,)).copy()
+        _mujoco()
+
+    def play(self, time, drive):
+        import hashlib
+        time, drive = np.asarray(time, dtype=float), np.asarray(drive, dtype=float)
+        fs = 1.0 / (time[1] - time[0])
+        played = drive
+        if self.delay > 0:
+            from .drive_path import DrivePath
+            # played late: the compensation of a negative delay is the delay itself
+            played = DrivePath("none", -self.delay).compensate(drive, fs)
+        run = run_drive(self.machine, time, played, samples_per_step=1)
+        wrench = np.asarray(run.wrench)
+        if self.mount is not None:
+            from .measurement import MeasurementChain
+            chain = MeasurementChain(6, fs, mount_frequency=self.mount[0], mount_damping_ratio=self.mount[1])
+            wrench = chain.start().measure(wrench)
+        digest = hashlib.sha256(np.ascontiguousarray(drive).tobytes()).digest()
+        rng = np.random.default_rng([self.seed, int.from_bytes(digest[:8], "little")])
+        noise = rng.standard_normal(run.wrench.shape) * self.noise_density * np.sqrt(0.5 * fs)
+        return wrench + noise

@@ -39,6 +39,8 @@ from .planning.request import PlanRequest, raised_cosine_envelope
 
 #: Copies of an (n, 6) float array that making an excitation holds at once (noise, spectrum, envelope, ...).
 EXCITATION_COPIES = 8
+#: The most memory an excitation may take to make [bytes] (4 GiB: some 10 minutes at 20 kHz).
+MAX_EXCITATION_BYTES = 4 * 2**30
 
 
 def _available_memory() -> int | None:
@@ -69,10 +71,12 @@ def random_excitation(*, sample_rate: float, duration: float, band: tuple[float,
         raise RequestError("seed", f"must be a whole number >= 0, got {seed!r}")
     needed = request.samples * 6 * 8 * EXCITATION_COPIES
     available = _available_memory()
-    if available is not None and needed > 0.5 * available:
+    if needed > MAX_EXCITATION_BYTES or (available is not None and needed > 0.5 * available):
         raise RequestError("duration", f"{duration:g} s at {sample_rate:g} Hz is {request.samples} samples, which "
-                                       f"would take about {needed / 2**30:.1f} GiB to make in memory; this machine "
-                                       f"has {available / 2**30:.1f} GiB free: shorten it, or lower the rate")
+                                       f"would take about {needed / 2**30:.1f} GiB to make in memory (at most "
+                                       f"{MAX_EXCITATION_BYTES / 2**30:g} GiB, and half of what is free"
+                                       + (f", {available / 2**30:.1f} GiB" if available else "")
+                                       + "): shorten it, or lower the rate")
     t = request.time_grid()
     if 2 * ramp >= t[-1]:
         raise RequestError("ramp", f"two ramps of {ramp:g} s leave nothing of a {t[-1]:g} s excitation")

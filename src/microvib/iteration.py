@@ -48,6 +48,10 @@ def safe_gains(uncertainty) -> np.ndarray:
     return np.clip(1.0 - 0.5 * np.where(np.isfinite(e), e, np.inf) ** 2, 0.0, 1.0)
 
 
+#: How many times its expected noise an error's power must exceed to be corrected in full (a shrunk step):
+#: on pure noise (|e|^2 / 2 sigma^2 exponential) 1 passes 47 % of the noise's norm, 3 passes 14 %; an error
+#: 30 times its noise's power is corrected to 90 %.
+SHRINK = 3.0
 #: A step that leaves more than this fraction of the error has stalled.
 STALL_RATIO = 0.9
 #: An error within this many standard deviations of the measurement's noise is at its floor.
@@ -166,8 +170,9 @@ def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp:
     tone_gains : ndarray (tones,), optional
         Each tone's share of ``B`` in [0, 1] (:func:`safe_gains`: less where the response is uncertain).
     shrink : bool
-        Correct each error phasor ``e`` by its share above the measurement's noise, ``max(0, 1 - 2 sigma^2 /
-        |e|^2)`` (Wiener): a step that corrected the noise would put it into the drive.
+        Correct each error phasor ``e`` by its share clearly above the measurement's noise, ``max(0, 1 - k 2
+        sigma^2 / |e|^2)`` with ``k`` = :data:`SHRINK`: a step that corrected the noise would put it into the
+        drive.
     """
     check_gain(gain)
     check_rcond(rcond)
@@ -181,7 +186,7 @@ def tone_correction(target: ToneTable, time, drive, measured, response, *, ramp:
         floor = np.where(np.abs(r) > 0, 100 * sigma[None, :] / np.abs(r), np.nan)
     if shrink:          # what is left of the error once its noise is taken out (its expected |e|^2 is 2 sigma^2)
         with np.errstate(divide="ignore", invalid="ignore"):
-            keep_share = np.clip(1.0 - 2.0 * sigma[None, :] ** 2 / np.abs(error) ** 2, 0.0, 1.0)
+            keep_share = np.clip(1.0 - SHRINK * 2.0 * sigma[None, :] ** 2 / np.abs(error) ** 2, 0.0, 1.0)
         error = error * np.nan_to_num(keep_share)
     dropped, delta = 0, np.zeros_like(error)
     for k in range(target.frequencies.size):

@@ -56,7 +56,7 @@ import numpy as np
 from .calibration import MODE_MARGIN, Calibration, calibrate
 from .errors import LimitError, MicrovibError
 from .identification import FrequencyResponse, estimate_frf, random_excitation
-from .iteration import (ramped_tones, safe_gains, series_correction, series_noise_floor_pct, stop_reason,
+from .iteration import (SHRINK, ramped_tones, safe_gains, series_correction, series_noise_floor_pct, stop_reason,
                         through_inverse, tone_correction)
 from .modes import normal_modes
 from .planning import PlanRequest, plan_exact
@@ -705,10 +705,11 @@ def planned_correction(rig, time, drive, measured, reference, *, band, ramp: flo
 
 
 def _wiener(E: np.ndarray, time, drive, measured) -> np.ndarray:
-    """Each line's and channel's share (f, 6) of an error spectrum ``E`` (a record's ``rfft``) that is not the
-    measurement's noise: ``max(0, 1 - N / |E|^2)``, ``N`` the white noise's expected ``|E|^2`` from the quiet
-    lines (:func:`~microvib.records.quiet_noise_density`). A step that corrected the noise would add it to the
-    drive, and the next play would carry two plays' noise."""
+    """Each line's and channel's share (f, 6) of an error spectrum ``E`` (a record's ``rfft``) that is clearly
+    not the measurement's noise: ``max(0, 1 - k N / |E|^2)``, ``N`` the white noise's expected ``|E|^2`` from
+    the quiet lines (:func:`~microvib.records.quiet_noise_density`), ``k`` =
+    :data:`~microvib.iteration.SHRINK`. A step that corrected the noise would add it to the drive, and the next
+    play would carry two plays' noise."""
     from .records import quiet_noise_density
     n = np.size(time)
     sample_rate = 1.0 / float(time[1] - time[0])
@@ -718,7 +719,7 @@ def _wiener(E: np.ndarray, time, drive, measured) -> np.ndarray:
     expected = n * sample_rate * density**2 / 2            # E|Y|^2 of white noise of one-sided density S
     power = np.abs(E) ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.clip(np.where(power > 0, 1.0 - expected[None, :] / power, 0.0), 0.0, 1.0)
+        return np.clip(np.where(power > 0, 1.0 - SHRINK * expected[None, :] / power, 0.0), 0.0, 1.0)
 
 
 def _tone_noise(target: ToneTable, time, measured, ramp: float) -> tuple[np.ndarray, float]:

@@ -129,6 +129,9 @@ class VirtualRig:
         Per channel (six, or the plate's eight).
     mount_frequency, mount_damping_ratio : float or None
         The mount's resonance between machine and transducer [Hz], [-]; None: rigid.
+    output_matrix : ndarray (6, 6) or None
+        What the acquisition makes of the wrench the chain gives, ``y = O w`` (a calibration's fitted
+        sensitivities and cross talk, at the wrench); None: the identity.
     noise_density : ndarray or float
         White noise at the ADC, one-sided amplitude density per channel. [N/sqrt(Hz), N m/sqrt(Hz)]
     anti_alias_hz : float or None
@@ -156,6 +159,20 @@ class VirtualRig:
     path: DrivePath = DEFAULT_PATH
     mount_frequency: float | None = None
     mount_damping_ratio: float | None = None
+    output_matrix: object = None
+
+    def __post_init__(self):
+        if self.output_matrix is not None:
+            O = np.asarray(self.output_matrix, dtype=float)
+            if O.shape != (6, 6) or not np.all(np.isfinite(O)) or np.any(np.abs(np.diag(O) - 1) >= 0.5) \
+                    or np.any(np.abs(O - np.diag(np.diag(O))) >= 0.5):
+                raise ModelError("measurement.output_matrix", "must be a 6x6 matrix of finite numbers within 50 % "
+                                                              "of the identity")
+            object.__setattr__(self, "output_matrix", O)
+
+    @property
+    def _output(self) -> np.ndarray:
+        return np.eye(6) if self.output_matrix is None else self.output_matrix
 
     @property
     def channels(self) -> int:
@@ -164,10 +181,11 @@ class VirtualRig:
     def measuring_response(self, frequencies, sample_rate: float) -> np.ndarray:
         """Complex response (f, 6, 6) from the continuous wrench on the mount to the measured wrench, noise aside.
 
-        ``W C diag(1 + e) diag(h) P`` times the latency's ``exp(-i 2 pi f L)``: the plate's channels ``P``
+        ``O W C diag(1 + e) diag(h) P`` times the latency's ``exp(-i 2 pi f L)``: the plate's channels ``P``
         (identity for the ideal transducer), each channel's continuous analog path ``h`` (the mount's
         resonance, the sensor's, the anti-alias filter: :meth:`MeasurementChain.analog_response`), its
-        sensitivity ``e`` and cross talk ``C``, and the plate's formulae ``W`` back to the wrench
+        sensitivity ``e`` and cross talk ``C``, the plate's formulae ``W`` back to the wrench and the output
+        matrix ``O``
         (:mod:`microvib.measurement`). The mount's and the filter's responses are common to all channels, so
         their order among the matrices does not matter.
         """
@@ -178,16 +196,16 @@ class VirtualRig:
         gains = analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]                     # C diag(1 + e)
         h = analog.analog_response(f)                                                           # (f, k)
         delay = np.exp(-2j * np.pi * f * digital.latency_samples / sample_rate)
-        chain = ((W @ gains)[None] * h[:, None, :]) @ P
+        chain = ((self._output @ W @ gains)[None] * h[:, None, :]) @ P
         return chain * delay[:, None, None]
 
     def chain_gains(self) -> np.ndarray:
-        """The chain's static part (6, 6), ``W C diag(1 + e) P``: the measured wrench per wrench on the mount
+        """The chain's static part (6, 6), ``O W C diag(1 + e) P``: the measured wrench per wrench on the mount
         where the analog filters pass with unit gain."""
         analog = self._chains(20_000.0)[0]
         P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T
         W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T
-        return W @ (analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]) @ P
+        return self._output @ W @ (analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]) @ P
 
     def response(self, frequencies, sample_rate: float) -> np.ndarray:
         """Small-motion response (f, 6, 6) from the drive to the measured wrench at ``sample_rate``.
@@ -328,6 +346,8 @@ class VirtualRig:
             keep = slice(0, None, m) if start is None else slice(m - 1, None, m)
             channels = runs[1].measure(analog_out[keep])
             measured = channels if self.plate is None else self.plate.wrench_from_channels(channels)
+            if self.output_matrix is not None:
+                measured = measured @ self.output_matrix.T
             yield RigRun(time, measured, None if self.plate is None else channels, saturated,
                          digital.latency_samples)
             start = float(time[-1])
