@@ -664,8 +664,21 @@ def calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, fl
                 fm = trial_shape.values(trial.x)[-3]
                 findings.append(structure["messages"][0] + f"; fitted as a mount resonance at {fm:.4g} Hz")
                 shape, z0 = trial_shape, trial.x
-    # 3. the whole fit, records and phasors included
-    solution = fit(shape, z0, max_iterations)
+    # 3. the whole fit, records and phasors included: from the short fits' path and chain, and where there are
+    # records from the design's mechanics (above the modes a resonance of the chain can mimic a stiffness, which
+    # the short fit's mechanics then carry; the records' modes pin it)
+    starts = [np.asarray(z0, dtype=float)]
+    if (records or phasors) and warm_start is None:
+        from_design = starts[0].copy()
+        from_design[:shape.mechanical] = shape.start[:shape.mechanical]
+        starts.insert(0, from_design)
+    solution = fit(shape, starts[0], max_iterations)
+    for other in starts[1:]:           # a fit that explains the data badly: the other start, the better kept
+        if chi_square(shape, solution.x) <= 0.5 * MAX_REDUCED_CHI_SQUARE:
+            break
+        again = fit(shape, other, max_iterations)
+        if chi_square(shape, again.x) < chi_square(shape, solution.x):
+            solution = again
     if f.size:
         structure = residual_structure(f, H, shape.rig(solution.x).response(f, sample_rate), weight)
         findings += [m for m in structure["messages"] if not (findings and "resonance" in m)]

@@ -382,27 +382,38 @@ class ClosedLoop:
     # --- the step ----------------------------------------------------------------------------------
 
     def uncertainty_at(self, frequencies, calibration: Calibration | None, frf: FrequencyResponse | None):
-        """The relative uncertainty of the step's response at ``frequencies`` (f,): the calibration's posterior
-        spread, and where the identified response has the line, how far the model is from it beyond its noise."""
+        """The relative uncertainty of the step's response at ``frequencies`` (f,).
+
+        With a calibration: its posterior spread and, where the identified response has the line, how far the
+        model is from it beyond three of its standard errors. Without one (the step then uses the identified
+        response): three of the identified response's relative standard errors inside its band, 1 (half the
+        gain) outside it, where only the design answers, and no step at all below MODE_MARGIN times the highest
+        suspension mode, where the response's blocks smear the modes.
+        """
         f = np.atleast_1d(np.asarray(frequencies, dtype=float))
         fs = self.settings.sample_rate
-        e = np.zeros(f.size)
-        if calibration is not None:
-            e = np.maximum(e, calibration.response_spread(f, fs))
-            model = calibration.rig
-        else:
-            model = self.design_rig
-        if frf is not None:
-            lines = np.all(np.isfinite(frf.H), axis=(1, 2)) & (frf.frequency_hz > 0)
-            fl = frf.frequency_hz[lines]
-            if fl.size > 2:
-                H = model.response(fl, fs)
-                norm = np.linalg.norm(H, ord=2, axis=(1, 2))
-                gap = np.linalg.norm(frf.H[lines] - H, ord=2, axis=(1, 2))
+        lines = np.all(np.isfinite(frf.H), axis=(1, 2)) & (frf.frequency_hz > 0) if frf is not None else None
+        if calibration is None:
+            e = np.ones(f.size)
+            if frf is not None and np.count_nonzero(lines) > 2:
+                fl = frf.frequency_hz[lines]
+                norm = np.linalg.norm(frf.H[lines], ord=2, axis=(1, 2))
                 noise = np.linalg.norm(np.nan_to_num(frf.standard_error[lines]), ord=2, axis=(1, 2))
-                excess = np.maximum(gap - 3 * noise, 0.0) / norm
                 inside = (f >= fl[0]) & (f <= fl[-1])
-                e[inside] = np.maximum(e[inside], np.interp(f[inside], fl, excess))
+                e[inside] = np.interp(f[inside], fl, 3 * noise / norm)
+            # near the suspension modes the identified response's blocks smear them: no step there
+            e[f < MODE_MARGIN * self.highest_mode] = np.sqrt(2.0)
+            return e
+        e = calibration.response_spread(f, fs)
+        if frf is not None and np.count_nonzero(lines) > 2:
+            fl = frf.frequency_hz[lines]
+            H = calibration.rig.response(fl, fs)
+            norm = np.linalg.norm(H, ord=2, axis=(1, 2))
+            gap = np.linalg.norm(frf.H[lines] - H, ord=2, axis=(1, 2))
+            noise = np.linalg.norm(np.nan_to_num(frf.standard_error[lines]), ord=2, axis=(1, 2))
+            excess = np.maximum(gap - 3 * noise, 0.0) / norm
+            inside = (f >= fl[0]) & (f <= fl[-1])
+            e[inside] = np.maximum(e[inside], np.interp(f[inside], fl, excess))
         return e
 
     def step_response(self, calibration: Calibration | None, trusted: bool, frf):
