@@ -25,17 +25,18 @@ from importlib import resources
 from pathlib import Path
 
 from microvib.campaign import CampaignSettings, run_campaign
-from microvib.config import declared_chain, draw_rig_text, load_model, load_rig, model_rig
-from microvib.drive_path import DrivePath
+from microvib.files.model_file import load_model
+from microvib.files.rig_file import declared_chain, draw_rig_text, load_rig, model_rig
+from microvib.machine.drive_path import DrivePath
 from microvib.files import read_target
-from microvib.loop import ClosedLoop
-from microvib.rig import RigPlayer
+from microvib.loop.closed_loop import ClosedLoop
+from microvib.machine.rig import RigPlayer
 
 MOMENTS = [3e-5, 3e-5, 3e-5, 5e-6, 5e-6, 5e-6]        # a plate's force noise, and its moments' over ~0.15 m
 
 
 def machines(design, data, folder):
-    from microvib.engine import EnginePlayer
+    from microvib.machine.engine import EnginePlayer
     out = []
     for seed, name, kind, change in (
             (201, "rig, plate, hold", "rig", {}),

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from microvib.config import load_model
+from microvib.files.model_file import load_model
 from microvib.files import write_text
 
 if __name__ == "__main__":

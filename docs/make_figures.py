@@ -2,9 +2,9 @@
 
 from pathlib import Path
 
-from microvib.config import load_plate
+from microvib.files.plate_file import load_plate
 from microvib.files import write_bytes
-from microvib.plots import plate_layout_figure
+from microvib.report.plots import plate_layout_figure
 
 if __name__ == "__main__":
     import io

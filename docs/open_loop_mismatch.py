@@ -8,9 +8,9 @@ import numpy as np
 from microvib import load_model
 from microvib.files import default_target
 from microvib.planning import plan_exact
-from microvib.plate import ForcePlate
-from microvib.rig import VirtualRig
-from microvib.spectrum import compare_tones
+from microvib.machine.plate import ForcePlate
+from microvib.machine.rig import VirtualRig
+from microvib.disturbance.spectrum import compare_tones
 
 if __name__ == "__main__":
     design = load_model().simulator

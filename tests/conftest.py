@@ -9,7 +9,7 @@ if os.environ.get("MICROVIB_HIDE_ENGINE") == "1":
     # engine fails, engine tests skip with their reason, everything else must pass. .ci/run runs this too.
     sys.modules["mujoco"] = None
 
-from microvib.config import load_model
+from microvib.files.model_file import load_model
 
 
 @pytest.fixture(scope="session")
@@ -21,7 +21,7 @@ def paper_model():
 @pytest.fixture(scope="session")
 def eccentric_model(paper_model):
     """Not the paper's: payload off the axis, other geometry, damping, mount offset."""
-    from microvib.config import simulator_from_dict
+    from microvib.files.model_file import simulator_from_dict
     values = {
         "geometry": {"platform_radius": 0.11, "base_radius": 0.2, "height": 0.25, "platform_angle": 24.0,
                      "base_angle": 80.0, "mount_offset": 0.03},

@@ -7,12 +7,12 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.config import default_model_text, load_model
+from microvib.files.model_file import default_model_text, load_model
 from microvib.files import read_wrench
-from microvib.rig import VirtualRig
-from microvib.simulation import DriveSignal, simulate
-from microvib.small_motion import command_response, frequency_response
-from microvib.spectrum import extract_tones
+from microvib.machine.rig import VirtualRig
+from microvib.mechanics.simulation import DriveSignal, simulate
+from microvib.mechanics.small_motion import command_response, frequency_response
+from microvib.disturbance.spectrum import extract_tones
 
 AMPLIFIERS = {
     "voltage": 'amplifier = "voltage"\namplifier_gain = 10.0\n',
@@ -141,7 +141,7 @@ def test_the_back_emf_damps_the_modes_as_the_modal_damping_ratio_says(tmp_path):
     """Free piston vibration under a voltage amplifier at zero command: the log decrement gives zeta."""
     from scipy.signal import find_peaks
 
-    from microvib.modes import normal_modes
+    from microvib.mechanics.modes import normal_modes
     model = load_model(actuator_model(tmp_path, "voltage")).simulator
     modes = normal_modes(model)
     k = list(modes.mode_names).index("piston z")

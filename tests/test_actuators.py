@@ -1,11 +1,11 @@
-"""Voice coils and amplifiers (microvib.actuators): the coil law's power balance, commands that give the force."""
+"""Voice coils and amplifiers (microvib.mechanics.actuators): the coil law's power balance, commands that give the force."""
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
-from microvib.actuators import Actuators
+from microvib.mechanics.actuators import Actuators
 from microvib.errors import ModelError
 
 COILS = dict(force_constant=[12.0, 12.3, 11.8, 12.1, 11.9, 12.2], resistance=3.2, inductance=2.5e-3)

@@ -1,4 +1,4 @@
-"""Calibration (microvib.calibration, microvib calibrate): planted errors recovered within their uncertainty."""
+"""Calibration (microvib.loop.calibration, microvib calibrate): planted errors recovered within their uncertainty."""
 
 import dataclasses
 
@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from microvib.calibration import calibrate
+from microvib.loop.calibration import calibrate
 from microvib.cli import app
-from microvib.config import load_model, model_file_text
-from microvib.drive_path import DrivePath
-from microvib.identification import estimate_frf, random_excitation
-from microvib.kinematics import leg_jacobian
-from microvib.rig import VirtualRig
+from microvib.files.model_file import load_model, model_file_text
+from microvib.machine.drive_path import DrivePath
+from microvib.loop.identification import estimate_frf, random_excitation
+from microvib.mechanics.kinematics import leg_jacobian
+from microvib.machine.rig import VirtualRig
 
 FS = 10_000.0
 GAINS = np.array([1.03, 0.98, 1.01, 0.975, 1.02, 0.99])
@@ -110,7 +110,7 @@ def test_a_leg_force_design_calibrates_to_a_leg_force_model_with_gains(paper_mod
 # --- the drive path, a structure the model lacks, trust, and the modes from a record -----------------------
 
 def _excited(rig, duration=4.0, band=(2.0, 1000.0), seed=2):
-    from microvib.records import low_band_record
+    from microvib.loop.records import low_band_record
     t, u = random_excitation(sample_rate=FS, duration=duration, band=band, level=0.3, ramp=0.2, seed=seed)
     y = rig.play(t, u)
     frf = estimate_frf(t, u, y, resolution=5.0, window=(0.2, t[-1] - 0.2))
@@ -120,7 +120,7 @@ def _excited(rig, duration=4.0, band=(2.0, 1000.0), seed=2):
 def test_coarse_delay_finds_tens_of_samples_from_the_responses_phase():
     """A measured response 37.3 samples late against the model, with a 3 % ripple of model error: the coarse
     search finds the delay to a tenth of a sample (measured: 0.01 sample)."""
-    from microvib.calibration import coarse_delay
+    from microvib.loop.calibration import coarse_delay
     rng = np.random.default_rng(3)
     f = np.arange(60.0, 1000.0, 5.0)
     model = rng.normal(size=(f.size, 6, 6)) + 1j * rng.normal(size=(f.size, 6, 6))
@@ -131,7 +131,7 @@ def test_coarse_delay_finds_tens_of_samples_from_the_responses_phase():
 
 
 def test_the_residual_names_a_resonance_the_model_lacks():
-    from microvib.calibration import residual_structure
+    from microvib.loop.calibration import residual_structure
     rng = np.random.default_rng(4)
     f = np.arange(60.0, 1000.0, 5.0)
     model = rng.normal(size=(f.size, 6, 6)) + 1j * rng.normal(size=(f.size, 6, 6))
@@ -199,7 +199,7 @@ def test_the_excitations_low_band_in_time_pins_the_suspension_modes(paper_model)
     """Above the modes the response says little of the stiffness; the record's low band, compared in time from
     rest, gives every mode within 0.05 % of the machine's (measured: 1e-4), where the response alone leaves
     them 0.3 % and more off."""
-    from microvib.modes import normal_modes
+    from microvib.mechanics.modes import normal_modes
     built = paper_model.replace(stiffness=1.08 * paper_model.stiffness, damping=3.0)
     truth = dataclasses.replace(_planted(paper_model), machine=built.replace(
         force_gain=_planted(paper_model).machine.force_gain))
@@ -214,7 +214,7 @@ def test_the_excitations_low_band_in_time_pins_the_suspension_modes(paper_model)
 def test_a_records_small_motion_prediction_is_the_rigs_measurement(paper_model):
     """The low band of a small excitation predicted by the state space from rest equals what the rig measured,
     noise aside, to 1e-4 of its peak (measured: 1e-5): the comparison in time has no leakage."""
-    from microvib.records import low_band_record
+    from microvib.loop.records import low_band_record
     rig = VirtualRig(paper_model.replace(damping=2.0), anti_alias_hz=2000.0, path=DrivePath("none", 1e-3),
                      mount_frequency=400.0, mount_damping_ratio=0.1)
     t, u = random_excitation(sample_rate=FS, duration=2.0, band=(2.0, 500.0), level=0.01, ramp=0.1, seed=1)

@@ -1,4 +1,4 @@
-"""The closed loop (microvib campaign; microvib.iteration.series_correction): convergence, the noise floor, files."""
+"""The closed loop (microvib campaign; microvib.loop.iteration.series_correction): convergence, the noise floor, files."""
 
 import dataclasses
 import json
@@ -8,11 +8,11 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.iteration import series_correction, tone_correction
-from microvib.spectrum import band_limited
-from microvib.rig import VirtualRig
-from microvib.spectrum import compare_tones
-from microvib.targets import ToneTable
+from microvib.loop.iteration import series_correction, tone_correction
+from microvib.disturbance.spectrum import band_limited
+from microvib.machine.rig import VirtualRig
+from microvib.disturbance.spectrum import compare_tones
+from microvib.disturbance.targets import ToneTable
 
 FS = 5_000.0
 
@@ -136,7 +136,7 @@ def test_leakage_is_relative_to_the_largest_target_of_the_same_kind():
 
 
 def test_one_stop_rule_names_the_floor_a_divergence_and_a_stall():
-    from microvib.iteration import stop_reason
+    from microvib.loop.iteration import stop_reason
     assert stop_reason(0.5, None) is None and stop_reason(0.5, 1.0, 0.4) is None      # fell by more than a tenth
     assert stop_reason(0.3, 0.25, floor=0.1)[0] == "floor"                            # grew, within 4 sigma
     assert stop_reason(0.3, 0.25, floor=0.05)[0] == "diverges"
@@ -146,8 +146,8 @@ def test_one_stop_rule_names_the_floor_a_divergence_and_a_stall():
 def test_the_series_noise_floor_is_the_rms_error_that_the_noise_alone_gives():
     """White noise on a band-limited record: the floor read off the band's empty lines matches the RMS error
     that noise makes in the band."""
-    from microvib.iteration import series_noise_floor_pct
-    from microvib.spectrum import series_errors
+    from microvib.loop.iteration import series_noise_floor_pct
+    from microvib.disturbance.spectrum import series_errors
     rng = np.random.default_rng(5)
     t = np.arange(40000) / FS
     reference = band_limited(rng.normal(size=(t.size, 6)), FS, (20.0, 100.0))
@@ -165,7 +165,7 @@ def test_campaign_on_a_machine_driven_by_amplifier_commands(tmp_path):
     plans amplifier commands on the calibrated model and meets the tolerance on a drawn rig."""
     from importlib import resources
 
-    from microvib.config import default_model_text, load_model
+    from microvib.files.model_file import default_model_text, load_model
     design = tmp_path / "design.toml"
     design.write_text(default_model_text() + "\n[actuators]\nforce_constant = [12.0, 12.0, 12.0, 12.0, 12.0, 12.0]\n"
                       "resistance = 3.2\ninductance = 2.5e-3\namplifier = \"current\"\namplifier_gain = 2.0\n"

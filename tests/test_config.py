@@ -7,7 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.config import default_model_text, load_model
+from microvib.files.model_file import default_model_text, load_model
 from microvib.errors import ModelError
 
 

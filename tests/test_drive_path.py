@@ -1,14 +1,14 @@
-"""The drive path (microvib.drive_path): its response, its compensation, and where model files declare it."""
+"""The drive path (microvib.machine.drive_path): its response, its compensation, and where model files declare it."""
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.config import declared_path, default_model_text, load_model, model_file_text
-from microvib.drive_path import DrivePath
+from microvib.files.model_file import declared_path, default_model_text, load_model, model_file_text
+from microvib.machine.drive_path import DrivePath
 from microvib.errors import ModelError
-from microvib.spectrum import extract_tones
+from microvib.disturbance.spectrum import extract_tones
 
 FS = 5000.0
 

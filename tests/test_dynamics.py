@@ -6,7 +6,7 @@ from tests_helpers import time_derivative
 
 from microvib import dynamics as dyn
 from microvib import kinematics as kin
-from microvib.simulation import simulate
+from microvib.mechanics.simulation import simulate
 
 
 def test_base_wrench_is_minus_momentum_rate(any_model):

@@ -9,12 +9,12 @@ from typer.testing import CliRunner
 mujoco = pytest.importorskip("mujoco", reason="MuJoCo engine not installed (pip install microvib[verify])")
 
 from microvib.cli import app  # noqa: E402
-from microvib.engine import engine_modes, run_drive  # noqa: E402
+from microvib.machine.engine import engine_modes, run_drive  # noqa: E402
 from microvib.files import default_target  # noqa: E402
-from microvib.modes import normal_modes  # noqa: E402
+from microvib.mechanics.modes import normal_modes  # noqa: E402
 from microvib.planning import plan_exact  # noqa: E402
-from microvib.simulation import DriveSignal, simulate  # noqa: E402
-from microvib.spectrum import compare_tones  # noqa: E402
+from microvib.mechanics.simulation import DriveSignal, simulate  # noqa: E402
+from microvib.disturbance.spectrum import compare_tones  # noqa: E402
 
 pytestmark = pytest.mark.engine
 DURATION, RAMP = 0.3, 0.1
@@ -81,7 +81,7 @@ def test_engine_sign_convention(paper_model):
 
 def test_engine_state_closes_the_loops(eccentric_model):
     """The mapped joint positions satisfy the engine's spherical-joint constraints (checks the frames)."""
-    from microvib.engine import build, engine_state
+    from microvib.machine.engine import build, engine_state
     m, d = build(eccentric_model)
     pose = np.array([[1e-3, -2e-3, 1.5e-3, 0.01, -0.02, 0.015]])
     d.qpos[:] = engine_state(eccentric_model, pose)[0]
@@ -92,7 +92,7 @@ def test_engine_state_closes_the_loops(eccentric_model):
 @pytest.mark.parametrize("samples_per_step,block", [(1, 777), (2, 501)])
 def test_engine_in_blocks_equals_engine_whole(eccentric_runs, eccentric_model, samples_per_step, block):
     """Streaming the drive through the engine in odd-sized blocks gives the whole-drive run."""
-    from microvib.engine import run_drive_blocks
+    from microvib.machine.engine import run_drive_blocks
     _, plan, _, _ = eccentric_runs
     whole = run_drive(eccentric_model, plan.time, plan.leg_forces, samples_per_step=samples_per_step)
     blocks = [(plan.time[s:s + block], plan.leg_forces[s:s + block]) for s in range(0, plan.time.size, block)]
@@ -118,7 +118,7 @@ def test_verify_streams_npy(tmp_path):
 def test_a_command_plan_is_verified_in_the_engine_with_its_coils(tmp_path, amplifier):
     """The engine's coils: first-order filter actuators whose activation is the current (the back-EMF in the
     control), or motors of gear K G; Table 4 planned as commands and run in MuJoCo."""
-    from microvib.config import default_model_text
+    from microvib.files.model_file import default_model_text
     config = tmp_path / "model.toml"
     config.write_text(default_model_text() + "\n[actuators]\nforce_constant = [12.0, 12.3, 11.8, 12.1, 11.9, 12.2]\n"
                       "resistance = 3.2\ninductance = 2.5e-3\n" + amplifier)

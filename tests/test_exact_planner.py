@@ -8,7 +8,7 @@ from microvib import dynamics as dyn
 from microvib.cli import app
 from microvib.files import default_target
 from microvib.planning import CHUNK, ExactPlanStream, plan_exact
-from microvib.simulation import DriveSignal
+from microvib.mechanics.simulation import DriveSignal
 
 T4 = default_target()
 
@@ -39,7 +39,7 @@ def test_planned_motion_is_kinematically_consistent_and_rest_to_rest(paper_model
     whole, small, _ = stream_plans
     tr = whole.trajectory
     dq = DriveSignal(tr.time, tr.pose)._spline.derivative()(tr.time)
-    from microvib.kinematics import pose_rate_from_twist
+    from microvib.mechanics.kinematics import pose_rate_from_twist
     rate = pose_rate_from_twist(tr.pose, tr.twist)
     inner = slice(10, -10)
     np.testing.assert_allclose(dq[inner], rate[inner], rtol=0, atol=1e-7 * np.abs(rate).max())
@@ -85,8 +85,8 @@ def test_spline_correction_fit_meets_the_end_conditions():
 def run_up_plans(paper_model):
     import dataclasses
 
-    from microvib.config import default_wheel_path, load_wheel
-    from microvib.wheel import RPM, SpeedProfile
+    from microvib.files.wheel_file import default_wheel_path, load_wheel
+    from microvib.disturbance.wheel import RPM, SpeedProfile
     wheel = load_wheel(default_wheel_path(), paper_model.mount_point)
     wheel = dataclasses.replace(wheel, speed=SpeedProfile(0.0, 3000 * RPM, 60.0))
     kw = dict(sample_rate=1000.0, duration=60.0, ramp=0.5)

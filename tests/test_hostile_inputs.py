@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.config import default_model_text, load_model, load_wheel
+from microvib.files.model_file import default_model_text, load_model
+from microvib.files.wheel_file import load_wheel
 from microvib.errors import MicrovibError
 from microvib.files import read_drive, read_sampled_target, read_target, read_tone_table, read_wrench
 

@@ -1,13 +1,13 @@
-"""Identification (microvib.identification): the excitation, and H1 against the rig's known response."""
+"""Identification (microvib.loop.identification): the excitation, and H1 against the rig's known response."""
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.identification import estimate_frf, random_excitation
-from microvib.rig import VirtualRig
-from microvib.small_motion import frequency_response
+from microvib.loop.identification import estimate_frf, random_excitation
+from microvib.machine.rig import VirtualRig
+from microvib.mechanics.small_motion import frequency_response
 
 FS = 5000.0
 

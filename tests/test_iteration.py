@@ -1,4 +1,4 @@
-"""Drive iteration (microvib.iteration, microvib iterate): geometric convergence on a rig that is not the model."""
+"""Drive iteration (microvib.loop.iteration, microvib iterate): geometric convergence on a rig that is not the model."""
 
 import json
 
@@ -9,7 +9,7 @@ from microvib.cli import app
 
 
 def _rig_file(tmp_path, extra=""):
-    from microvib.config import default_model_text
+    from microvib.files.model_file import default_model_text
     text = default_model_text().replace("stiffness = 1.6e4", "stiffness = 1.76e4").replace(
         "mass = 4.934", "mass = 5.18")
     path = tmp_path / "rig.toml"

@@ -6,13 +6,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from microvib.config import load_model, model_rig
-from microvib.drive_path import DrivePath
-from microvib.iteration import safe_gains, tone_correction
-from microvib.loop import ClosedLoop, LoopSettings, planned_correction
-from microvib.rig import RigPlayer, VirtualRig
-from microvib.spectrum import compare_series, compare_tones
-from microvib.targets import ToneTable
+from microvib.files.model_file import load_model
+
+from microvib.files.rig_file import model_rig
+from microvib.machine.drive_path import DrivePath
+from microvib.loop.iteration import safe_gains, tone_correction
+from microvib.loop.closed_loop import ClosedLoop, LoopSettings, planned_correction
+from microvib.machine.rig import RigPlayer, VirtualRig
+from microvib.disturbance.spectrum import compare_series
+from microvib.disturbance.targets import ToneTable
 
 FS = 5000.0
 
@@ -33,8 +35,8 @@ def _tone_case(rotation_deg):
 
 def _play(H, target, t, drive):
     """What the linear machine measures of a drive: H times the drive's phasors, as tones."""
-    from microvib.iteration import ramped_tones
-    from microvib.spectrum import extract_tones
+    from microvib.loop.iteration import ramped_tones
+    from microvib.disturbance.spectrum import extract_tones
     D = extract_tones(t, drive, target.frequencies, (0.1, t[-1] - 0.1))
     return ramped_tones(target.frequencies, np.einsum("kij,kj->ki", H, D), t, 0.05)
 
@@ -73,7 +75,7 @@ def test_a_planned_correction_removes_a_linear_error_in_one_step_modes_included(
     error falls by more than 100 times in one step (measured: 900), where a line-by-line step would grow it at
     the modes."""
     from microvib.planning import plan_exact
-    from microvib.targets import SampledTarget
+    from microvib.disturbance.targets import SampledTarget
     rig = VirtualRig(paper_model.replace(damping=1.0, force_gain=np.array([1.04, 0.97, 1.02, 0.96, 1.03, 0.99])),
                      anti_alias_hz=1500.0, path=DrivePath("none"))
     t = np.arange(int(4.0 * FS) + 1) / FS
@@ -107,7 +109,7 @@ class _Glitching:
 def _drawn(seed, **changes):
     from importlib import resources
 
-    from microvib.config import draw_rig_text, load_rig
+    from microvib.files.rig_file import draw_rig_text, load_rig
     import tempfile
     from pathlib import Path
     text = draw_rig_text(load_model(), resources.files("microvib.data").joinpath("example_tolerances.toml"), seed)
@@ -118,7 +120,7 @@ def _drawn(seed, **changes):
 
 
 def _design_rig(declared):
-    from microvib.config import declared_chain
+    from microvib.files.rig_file import declared_chain
     return model_rig(load_model(), declared_chain(declared))
 
 
@@ -205,7 +207,7 @@ unit = "g cm^2"
 
 @pytest.fixture(scope="module")
 def run_up(tmp_path_factory):
-    from microvib.config import load_wheel
+    from microvib.files.wheel_file import load_wheel
     path = tmp_path_factory.mktemp("wheel") / "run_up.toml"
     path.write_text(RUN_UP)
     return load_wheel(path, load_model().simulator.mount_point)
@@ -229,7 +231,7 @@ def test_the_loop_in_the_engine_on_a_drawn_machine_run_up_and_tones(run_up):
     noise: a run-up through the modes within 1 % and TRAC 0.999, Table 4 within 0.1 % and 0.1 deg, each in
     at most four plays."""
     pytest.importorskip("mujoco")
-    from microvib.engine import EnginePlayer
+    from microvib.machine.engine import EnginePlayer
     from microvib.files import default_target
     rig, _ = _drawn(31)
     player = EnginePlayer(rig.machine, noise_density=[3e-5, 3e-5, 3e-5, 5e-6, 5e-6, 5e-6], delay=1e-3, seed=31)

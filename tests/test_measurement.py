@@ -1,12 +1,12 @@
-"""The rig's measuring chain (microvib.measurement) against known signals, spectra and its own blocks."""
+"""The rig's measuring chain (microvib.machine.measurement) against known signals, spectra and its own blocks."""
 
 import numpy as np
 import pytest
 from scipy import signal
 
 from microvib.errors import ModelError
-from microvib.measurement import MeasurementChain
-from microvib.spectrum import extract_tones
+from microvib.machine.measurement import MeasurementChain
+from microvib.disturbance.spectrum import extract_tones
 
 FS = 20_000.0
 

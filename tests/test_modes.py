@@ -5,7 +5,7 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.modes import PAPER_MODE_SHAPES, PAPER_THEORETICAL_HZ, normal_modes
+from microvib.mechanics.modes import PAPER_MODE_SHAPES, PAPER_THEORETICAL_HZ, normal_modes
 
 
 def test_table3_frequencies_within_half_percent(paper_model):
@@ -35,7 +35,7 @@ def test_mode_shapes_have_the_couplings_of_eq74(paper_model):
 
 
 def test_modes_are_mass_orthogonal(eccentric_model):
-    from microvib.dynamics import mass_matrix, stiffness_matrix
+    from microvib.mechanics.dynamics import mass_matrix, stiffness_matrix
     m = normal_modes(eccentric_model)
     M = mass_matrix(eccentric_model, np.zeros(6))[0]
     K = stiffness_matrix(eccentric_model)
@@ -64,8 +64,8 @@ def test_cli_modes_table_shows_paper_rows():
 def test_the_state_space_has_the_drive_response(paper_model, coils):
     """C (sI - A)^-1 B + D of small_motion.state_space equals drive_response, for force drives and every
     amplifier (back-EMF, current loop), to 1e-10."""
-    from microvib.actuators import Actuators
-    from microvib.small_motion import drive_response, state_space
+    from microvib.mechanics.actuators import Actuators
+    from microvib.mechanics.small_motion import drive_response, state_space
     model = paper_model.replace(damping=7.0, force_gain=np.array([1.02, 0.99, 1.0, 0.97, 1.01, 1.03]))
     if coils is not None:
         act = Actuators(force_constant=np.linspace(11.5, 12.5, 6), resistance=3.2, inductance=2.5e-3,

@@ -7,9 +7,9 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.order_tracking import compare_orders, track_orders
-from microvib.spectrum import compare_series, content_band
-from microvib.wheel import RPM, SpeedProfile
+from microvib.disturbance.order_tracking import compare_orders, track_orders
+from microvib.disturbance.spectrum import compare_series, content_band
+from microvib.disturbance.wheel import RPM, SpeedProfile
 
 FS = 2000.0
 
@@ -64,7 +64,7 @@ def test_order_comparison_reports_a_planted_gain_and_phase_against_speed():
 def test_series_comparison_rms_error_and_trac_against_known_errors():
     t = np.arange(20000) / 10000.0           # the 2 kHz tone below on a line of the record's transform
     rng = np.random.default_rng(2)
-    from microvib.spectrum import band_limited
+    from microvib.disturbance.spectrum import band_limited
     reference = band_limited(rng.normal(size=(t.size, 6)), 10000.0, (20.0, 200.0))
     reference[:, 5] = 0.0
     measured = reference * np.array([1.01, 1.0, 1.0, 1.0, 1.0, 1.0])

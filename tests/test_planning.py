@@ -9,9 +9,9 @@ from typer.testing import CliRunner
 from microvib.cli import app
 from microvib.files import default_target, read_drive
 from microvib.planning import compensate_zero_order_hold, plan_exact, plan_frequency_domain, plan_paper
-from microvib.simulation import DriveSignal, simulate
-from microvib.small_motion import frequency_response
-from microvib.spectrum import compare_tones, extract_tones
+from microvib.mechanics.simulation import DriveSignal, simulate
+from microvib.mechanics.small_motion import frequency_response
+from microvib.disturbance.spectrum import compare_tones, extract_tones
 
 DURATION, RAMP = 0.3, 0.1
 
@@ -76,7 +76,7 @@ def test_exact_plan_motion_is_self_consistent(table4_plan):
     """Twist is the derivative of the pose, twist rate the derivative of the twist."""
     from scipy.interpolate import make_interp_spline
 
-    from microvib.kinematics import pose_rate_from_twist
+    from microvib.mechanics.kinematics import pose_rate_from_twist
     tr = table4_plan.trajectory
     d_pose = make_interp_spline(tr.time, tr.pose, k=5).derivative()(tr.time)
     d_twist = make_interp_spline(tr.time, tr.twist, k=5).derivative()(tr.time)
@@ -114,8 +114,8 @@ def test_frequency_domain_plan_agrees_with_exact_for_small_motion(paper_model):
 
 def test_frequency_response_is_the_mass_line_far_above_the_modes(paper_model):
     """Far above the modes the platform is a free mass: G -> Theta M^-1 J^T."""
-    from microvib.dynamics import mass_matrix, wrench_matrix
-    from microvib.kinematics import leg_jacobian
+    from microvib.mechanics.dynamics import mass_matrix, wrench_matrix
+    from microvib.mechanics.kinematics import leg_jacobian
     G = frequency_response(paper_model, [5000.0])[0]
     M = mass_matrix(paper_model, np.zeros(6))[0]
     J = leg_jacobian(paper_model, np.zeros(6))[0]

@@ -1,14 +1,14 @@
-"""The four-sensor force plate (microvib.plate): the makers' formulae, frames, and the round trip."""
+"""The four-sensor force plate (microvib.machine.plate): the makers' formulae, frames, and the round trip."""
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.config import load_plate, plate_from_dict
+from microvib.files.plate_file import load_plate, plate_from_dict
 from microvib.errors import ModelError
 from microvib.files import read_wrench, write_columns
-from microvib.plate import PLATE_CHANNELS, ForcePlate
+from microvib.machine.plate import PLATE_CHANNELS, ForcePlate
 
 A, B, DEPTH = 0.12, 0.2, 0.045
 
@@ -104,7 +104,7 @@ def _plate_file(folder, extra):
 
 
 def test_layout_figure_draws_the_four_sensors_and_both_frames():
-    from microvib.plots import plate_layout_figure
+    from microvib.report.plots import plate_layout_figure
     ax = plate_layout_figure(ForcePlate(A, B, DEPTH, yaw=0.3)).get_axes()[0]
     texts = {t.get_text() for t in ax.texts}
     assert {"1", "2", "3", "4", "$x_K$", "$y_K$", "$x_B$", "$y_B$"} <= texts

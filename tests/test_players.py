@@ -1,4 +1,4 @@
-"""Players: an external command plays a drive file and writes a measurement file (microvib.players)."""
+"""Players: an external command plays a drive file and writes a measurement file (microvib.files.players)."""
 
 import sys
 
@@ -7,8 +7,8 @@ import pytest
 
 from microvib.errors import MicrovibError
 from microvib.planning import plan_exact
-from microvib.players import CommandPlayer
-from microvib.simulation import DriveSignal, simulate
+from microvib.files.players import CommandPlayer
+from microvib.mechanics.simulation import DriveSignal, simulate
 
 MICROVIB = [sys.executable, "-c", "from microvib.cli import main; main()"]
 

@@ -17,7 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.config import default_model_text
+from microvib.files.model_file import default_model_text
 from microvib.files import read_drive, read_target, read_wrench
 from tests_helpers import model_with
 
@@ -134,7 +134,7 @@ def test_verify_fails_on_an_unstable_engine_run_and_writes_nothing(tmp_path, sma
 
 
 def test_verify_fails_when_a_joint_opens():
-    from microvib.engine import MAX_CONSTRAINT_GAP, _check_run
+    from microvib.machine.engine import MAX_CONSTRAINT_GAP, _check_run
     from microvib.errors import EngineError
     violation = np.zeros((4, 18))
     violation[2, 6:9] = [0.0, 2 * MAX_CONSTRAINT_GAP, 0.0]      # leg 3, third step

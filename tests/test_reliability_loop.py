@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.config import default_model_text, load_model
+from microvib.files.model_file import default_model_text, load_model
 
 EXAMPLE_RIG = Path(__file__).resolve().parents[1] / "src" / "microvib" / "data" / "example_rig.toml"
 QUICK = ["--sample-rate", "5000", "--excitation-duration", "1.5", "--iterations", "1", "--duration", "0.3"]
@@ -204,7 +204,7 @@ def test_a_hostile_frf_file_gets_one_line_and_no_drive(played, tmp_path, mutatio
 
 PLAYER = """import sys, json, os
 from pathlib import Path
-from microvib.config import load_rig
+from microvib.files.rig_file import load_rig
 from microvib.files import read_drive, write_columns
 counter = Path(sys.argv[3])
 n = int(counter.read_text()) if counter.exists() else 0

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from microvib import plots
 from microvib.cli import app
 from microvib.files import default_target
-from microvib.modes import normal_modes
+from microvib.mechanics.modes import normal_modes
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def test_time_and_frequency_figures_have_their_lines():
     assert len(axes) == 6
     for ax in axes:
         assert _labels(ax) == ["target", "microvib simulation", "MuJoCo engine"]
-    from microvib.spectrum import amplitude_spectrum
+    from microvib.disturbance.spectrum import amplitude_spectrum
     fig = plots.frequency_domain_figure({"microvib simulation": amplitude_spectrum(t, w)}, default_target())
     for ax in fig.get_axes():
         assert _labels(ax)[0] == "microvib simulation"

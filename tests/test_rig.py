@@ -1,4 +1,4 @@
-"""The virtual test rig (microvib.rig): hold, front end, noise, saturation, blocks, and the machine as built."""
+"""The virtual test rig (microvib.machine.rig): hold, front end, noise, saturation, blocks, and the machine as built."""
 
 import dataclasses
 import json
@@ -8,11 +8,11 @@ import pytest
 from typer.testing import CliRunner
 
 from microvib.cli import app
-from microvib.drive_path import DrivePath
-from microvib.rig import VirtualRig
-from microvib.simulation import DriveSignal, simulate
-from microvib.small_motion import frequency_response
-from microvib.spectrum import extract_tones
+from microvib.machine.drive_path import DrivePath
+from microvib.machine.rig import VirtualRig
+from microvib.mechanics.simulation import DriveSignal, simulate
+from microvib.mechanics.small_motion import frequency_response
+from microvib.disturbance.spectrum import extract_tones
 
 FS = 5000.0
 
@@ -110,7 +110,7 @@ def test_measured_noise_has_the_specified_density(paper_model):
 
 
 def test_playing_in_blocks_is_playing_whole(paper_model):
-    from microvib.plate import ForcePlate
+    from microvib.machine.plate import ForcePlate
     t, drive = _tone_drive(200.0, duration=0.4)
     rig = VirtualRig(paper_model, ForcePlate(0.12, 0.2, 0.045), natural_frequency=1800.0, damping_ratio=0.05,
                      noise_density=1e-4, anti_alias_hz=2000.0, latency=4e-4, oversampling=4, seed=5)
@@ -160,7 +160,8 @@ def test_rig_run_command_gives_the_same_bytes_for_the_same_inputs(tmp_path):
                                         ("anti_alias_hz = -5.0", "measurement.anti_alias_hz"),
                                         ("sensitivity = [0.1, 0.2]", "measurement.sensitivity")])
 def test_bad_rig_files_name_the_key(tmp_path, edit, field):
-    from microvib.config import default_model_text, load_rig
+    from microvib.files.model_file import default_model_text
+    from microvib.files.rig_file import load_rig
     from microvib.errors import ModelError
     path = tmp_path / "rig.toml"
     path.write_text(default_model_text() + "\n[measurement]\n" + edit + "\n")
@@ -172,7 +173,7 @@ def test_bad_rig_files_name_the_key(tmp_path, edit, field):
 def test_rig_draw_gives_a_machine_within_the_tolerances_and_the_same_one_for_the_same_seed(tmp_path, paper_model):
     from importlib import resources
 
-    from microvib.config import load_rig
+    from microvib.files.rig_file import load_rig
     tolerances = resources.files("microvib.data").joinpath("example_tolerances.toml")
     runner = CliRunner()
     for name, seed in (("a", 5), ("b", 5), ("c", 6)):
@@ -202,7 +203,9 @@ def test_rig_draw_refuses_unknown_tolerances(tmp_path):
 def test_a_drawn_rig_keeps_the_designs_coils_with_their_force_constants_spread(tmp_path):
     from importlib import resources
 
-    from microvib.config import default_model_text, draw_rig_text, load_model, load_rig
+    from microvib.files.model_file import default_model_text, load_model
+
+    from microvib.files.rig_file import draw_rig_text, load_rig
     design = tmp_path / "design.toml"
     design.write_text(default_model_text() + '\n[actuators]\nforce_constant = 12.0\nresistance = 3.2\n'
                       'inductance = 2.5e-3\namplifier = "voltage"\namplifier_gain = 10.0\nmax_voltage = 40.0\n')
@@ -234,7 +237,7 @@ def test_rig_draw_moves_the_centroid_and_the_chains_resonance_when_the_tolerance
     other keys, so a file without them draws the same machine as before."""
     from importlib import resources
 
-    from microvib.config import load_rig
+    from microvib.files.rig_file import load_rig
     base = resources.files("microvib.data").joinpath("example_tolerances.toml").read_text()
     more = base.replace("sensitivity = 0.01 ", "sensitivity = 0.01\nplatform_com = 2e-3\n"
                         "natural_frequency = 0.1\ndamping_ratio = 0.5\n", 1)

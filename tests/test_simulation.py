@@ -1,11 +1,11 @@
-"""Forward simulation, whole and block by block (microvib.simulation)."""
+"""Forward simulation, whole and block by block (microvib.mechanics.simulation)."""
 
 import numpy as np
 import pytest
 
 from microvib.files import default_target
 from microvib.planning import plan_exact
-from microvib.simulation import DriveSignal, simulate, simulate_blocks
+from microvib.mechanics.simulation import DriveSignal, simulate, simulate_blocks
 
 T4 = default_target()
 

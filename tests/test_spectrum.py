@@ -1,9 +1,9 @@
-"""Spectra and tone extraction against known sines (module microvib.spectrum)."""
+"""Spectra and tone extraction against known sines (module microvib.disturbance.spectrum)."""
 
 import numpy as np
 import pytest
 
-from microvib.spectrum import amplitude_spectrum, extract_tones
+from microvib.disturbance.spectrum import amplitude_spectrum, extract_tones
 
 
 def test_spectrum_peak_is_sine_amplitude_and_parseval_holds():

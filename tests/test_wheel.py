@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from microvib.config import default_wheel_path, load_wheel
+from microvib.files.wheel_file import default_wheel_path, load_wheel
 from microvib.errors import ModelError
-from microvib.spectrum import extract_tones
-from microvib.wheel import RPM, SpeedProfile, wheel_tone_table
+from microvib.disturbance.spectrum import extract_tones
+from microvib.disturbance.wheel import RPM, SpeedProfile, wheel_tone_table
 
 U_S = 0.716e-5    # kg m  (0.716 g cm)
 U_D = 29.536e-7   # kg m^2 (29.536 g cm^2)

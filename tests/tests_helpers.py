@@ -1,6 +1,6 @@
 import numpy as np
 
-from microvib.config import default_model_text
+from microvib.files.model_file import default_model_text
 
 
 def model_with(tmp_path, legs_line):

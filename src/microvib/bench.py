@@ -16,12 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import default_wheel_path, load_model, load_wheel
+from .files.model_file import load_model
+
+from .files.wheel_file import default_wheel_path, load_wheel
 from .files import write_planned_drive
-from .dynamics import inverse_dynamics_and_wrench, mount_wrench, newton_euler
+from .mechanics.dynamics import inverse_dynamics_and_wrench, mount_wrench, newton_euler
 from .errors import EngineMissing
 from .files import default_target
-from .kinematics import twist_from_pose_rates
+from .mechanics.kinematics import twist_from_pose_rates
 from .planning import CHUNK
 
 
@@ -74,7 +76,7 @@ def per_sample_rate(model, n=2000) -> float:
 
 def mujoco_inverse_rate(model, n=20_000) -> float:
     """Samples per second of MuJoCo's ``mj_inverse`` on the same trajectory, one call per sample."""
-    from .engine import _mujoco, build, engine_state
+    from .machine.engine import _mujoco, build, engine_state
     mujoco = _mujoco()
     t, q, _, _ = _trajectory(n)
     m, d = build(model)
@@ -123,7 +125,7 @@ LONG_RUN_WASHOUT = 5.0
 def _long_run_worker(minutes, suffix, queue):
     loaded = load_model()
     wheel = load_wheel(default_wheel_path(), loaded.simulator.mount_point)
-    from .wheel import RPM, SpeedProfile
+    from .disturbance.wheel import RPM, SpeedProfile
     duration = 60.0 * minutes
     wheel = dataclasses.replace(wheel, speed=SpeedProfile(0.0, 3000 * RPM, duration))
     washout = LONG_RUN_WASHOUT if duration > 4 * LONG_RUN_WASHOUT else None
@@ -189,7 +191,7 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0)
     out["plan_table4_10s_20khz_npy_s"] = plan_table4_seconds(loaded, ".npy", duration=10.0 * scale)
     from .planning import plan_exact
     try:
-        from .engine import run_drive
+        from .machine.engine import run_drive
         progress("engine verification (1 s of Table 4) ...")
         plan = plan_exact(model, default_target(), sample_rate=20_000.0, duration=max(1.0 * scale, 0.05), ramp=0.01)
         run = run_drive(model, plan.time, plan.leg_forces, samples_per_step=2)
@@ -197,7 +199,7 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0)
     except EngineMissing:
         out["verify_realtime_factor"] = None
     progress("own simulation, Table 4 at 20 kHz: fixed-step and reference integrators ...")
-    from .simulation import DriveSignal, simulate
+    from .mechanics.simulation import DriveSignal, simulate
     short = plan_exact(model, default_target(), sample_rate=20_000.0, duration=max(2.0 * scale, 0.05), ramp=0.01)
     drive = DriveSignal(short.time, short.leg_forces)
     simulate(model, drive, short.time[:100])                                   # compiled already: load it
@@ -214,7 +216,7 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0)
     progress("virtual rig: the example rig (plate, sensor dynamics, noise) on the same drive ...")
     from importlib import resources
 
-    from .config import load_rig
+    from .files.rig_file import load_rig
     with resources.as_file(resources.files("microvib.data").joinpath("example_rig.toml")) as rig_path:
         rig = load_rig(rig_path).rig
     rig.run(short.time[:200], short.leg_forces[:200])                        # compiled already: load it

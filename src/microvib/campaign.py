@@ -28,13 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import LoadedModel, model_file_text, model_rig
+from .files.model_file import LoadedModel, model_file_text
+
+from .files.rig_file import model_rig
 from .files import atomic_output, drive_columns, write_columns, write_json, write_text
-from .loop import NOISE_MARGIN, ClosedLoop, LoopSettings, _needed_duration  # noqa: F401  (documented here)
-from .order_tracking import compare_run_up
-from .rig import RigPlayer  # noqa: F401  (the campaign's player of the virtual rig, importable from here)
-from .targets import CHANNELS
-from .wheel import RPM
+from .loop.closed_loop import NOISE_MARGIN, ClosedLoop, LoopSettings, _needed_duration  # noqa: F401  (documented here)
+from .disturbance.order_tracking import compare_run_up
+from .machine.rig import RigPlayer  # noqa: F401  (the campaign's player of the virtual rig, importable from here)
+from .disturbance.targets import CHANNELS
+from .disturbance.wheel import RPM
 
 #: The campaign's settings are the loop's.
 CampaignSettings = LoopSettings

@@ -1,29 +1,42 @@
-"""Files at the edge of the package: text input, time series, targets, atomic output, provenance, drives.
+"""Every file kind's reader and writer (the edge of the package: imports the layers below it, never the CLI).
 
-* :mod:`.series`: drives and wrenches, CSV or ``.npy``, block by block.
-* :mod:`.targets`: tone tables, time series and wheels, by suffix and header.
-* :mod:`.output`: atomic writes; outputs that would overwrite an input are refused.
-* :mod:`.provenance`: the JSON sidecars and the drive -> wrench -> comparison chain.
-* :mod:`.drive`: a plan written with its provenance, limits checked on what is written.
-* :mod:`.frf`: identified responses (``FRF.npz``), read with every field checked.
-
-Model and wheel files (TOML) are read by :mod:`microvib.config`.
+* :mod:`.toml_values`, :mod:`.model_file`, :mod:`.measurement_table`, :mod:`.rig_file`, :mod:`.wheel_file`,
+  :mod:`.plate_file`: the TOML files (models, rigs and tolerances, wheels, plates), errors naming file and key;
+* :mod:`.textfile`: UTF-8 text input, errors naming the line;
+* :mod:`.series`: drives and wrenches, CSV or ``.npy``, block by block;
+* :mod:`.targets`: tone tables, time series and wheels, by suffix and header;
+* :mod:`.frf`: identified responses (``FRF.npz``), read with every field checked;
+* :mod:`.output`: atomic writes; outputs that would overwrite an input (or its sidecar) are refused;
+* :mod:`.provenance`: the JSON sidecars and the drive -> wrench -> comparison chain;
+* :mod:`.drive`: a plan written with its provenance, limits checked on what is written;
+* :mod:`.players`: your acquisition command as a player.
 """
 
 from .drive import PLANNERS, write_planned_drive
 from .frf import read_frf
+from .measurement_table import MEASUREMENT_KEYS, rig_from_table
+from .model_file import (SCHEMA, LoadedModel, declared_path, default_model_text, describe, load_model, model_file_text,
+                         simulator_from_dict)
 from .output import atomic_output, check_outputs, same_file, write_bytes, write_json, write_text
-from .provenance import (BUILTIN_TARGET, compared_target, read_sidecar, sidecar, target_provenance,
+from .plate_file import load_plate, plate_from_dict
+from .provenance import (BUILTIN_TARGET, compared_target, read_played, read_sidecar, sidecar, target_provenance,
                          wrench_provenance, wrench_provenance_chain)
+from .rig_file import TOLERANCE_KEYS, LoadedRig, declared_chain, draw_rig_text, load_rig, model_rig, read_tolerances
 from .series import (COMMAND_COLUMNS, LEG_COLUMNS, SERIES_BLOCK, UNIFORM_RTOL, SeriesReader, SeriesWriter,
-                     drive_columns, read_drive, read_played, read_wrench, write_columns, write_drive_stream)
+                     drive_columns, read_drive, read_wrench, write_columns, write_drive_stream)
 from .targets import (TARGET_KINDS, default_target, read_sampled_target, read_target, read_tone_table, target_kind,
                       target_sha256)
-from ..textfile import read_text
+from .textfile import read_text
+from .wheel_file import default_wheel_path, load_wheel
 
-__all__ = ["BUILTIN_TARGET", "COMMAND_COLUMNS", "LEG_COLUMNS", "drive_columns", "PLANNERS", "SERIES_BLOCK", "TARGET_KINDS", "UNIFORM_RTOL", "SeriesReader",
-           "compared_target", "wrench_provenance_chain",
-           "SeriesWriter", "atomic_output", "check_outputs", "default_target", "read_drive", "read_frf", "read_played", "read_sampled_target",
-           "read_sidecar", "read_target", "read_text", "read_tone_table", "read_wrench", "same_file", "sidecar",
-           "target_kind", "target_provenance", "target_sha256", "wrench_provenance", "write_bytes", "write_columns",
-           "write_drive_stream", "write_json", "write_planned_drive", "write_text"]
+__all__ = [
+    "BUILTIN_TARGET", "COMMAND_COLUMNS", "LEG_COLUMNS", "MEASUREMENT_KEYS", "PLANNERS", "SCHEMA", "SERIES_BLOCK",
+    "TARGET_KINDS", "TOLERANCE_KEYS", "UNIFORM_RTOL", "LoadedModel", "LoadedRig", "SeriesReader", "SeriesWriter",
+    "atomic_output", "check_outputs", "compared_target", "declared_chain", "declared_path", "default_model_text",
+    "default_target", "default_wheel_path", "describe", "draw_rig_text", "drive_columns", "load_model", "load_plate",
+    "load_rig", "load_wheel", "model_file_text", "model_rig", "plate_from_dict", "read_drive", "read_frf",
+    "read_played", "read_sampled_target", "read_sidecar", "read_target", "read_text", "read_tolerances",
+    "read_tone_table", "read_wrench", "rig_from_table", "same_file", "sidecar", "simulator_from_dict",
+    "target_kind", "target_provenance", "target_sha256", "wrench_provenance", "wrench_provenance_chain",
+    "write_bytes", "write_columns", "write_drive_stream", "write_json", "write_planned_drive", "write_text",
+]

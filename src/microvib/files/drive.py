@@ -18,7 +18,7 @@ import os
 
 import numpy as np
 
-from ..config import LoadedModel
+from .model_file import LoadedModel
 from ..errors import RequestError
 from ..planning import (DriveMonitor, ExactPlanStream, plan_exact,
                         plan_frequency_domain, plan_paper)
@@ -58,7 +58,7 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
         are checked on the compensated signal that is written.
     drive_path : DrivePath, optional
         A drive path (hold and delay) to compensate instead, as a model file's ``[drive]`` declares it or
-        ``calibrate`` fits it (:meth:`microvib.drive_path.DrivePath.compensate`).
+        ``calibrate`` fits it (:meth:`microvib.machine.drive_path.DrivePath.compensate`).
     washout : float, optional
         Exact method only: time scale of the rest-to-rest correction. [s]
     progress : callable, optional
@@ -86,7 +86,7 @@ def write_planned_drive(path, loaded: LoadedModel, target, *, target_path=None, 
     monitor = DriveMonitor(model, getattr(target, "frequencies", None))
     coil_peaks = {}
     if zoh and drive_path is None:
-        from ..drive_path import DrivePath
+        from ..machine.drive_path import DrivePath
         drive_path = DrivePath("zoh")
     compensated = drive_path is not None and (drive_path.hold != "none" or drive_path.delay != 0.0)
     if method == "exact" and not compensated and model.actuators is None:

@@ -12,10 +12,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import InputFileError, RequestError
 from .output import same_file
+from .series import SeriesReader, drive_columns, read_wrench
 from .targets import target_sha256
-from ..textfile import read_text
+from .textfile import read_text
 
 BUILTIN_TARGET = "built-in paper Table 4"
 
@@ -62,7 +65,7 @@ def wrench_provenance(drive_path, loaded, engine: str) -> dict:
     """The sidecar fields of a wrench computed from ``drive_path``: engine, model, the drive (path and SHA-256)
     and its target and ramp.
 
-    ``loaded`` is the :class:`~microvib.config.LoadedModel` the wrench was computed with.
+    ``loaded`` is the :class:`~microvib.files.model_file.LoadedModel` the wrench was computed with.
     """
     drive_meta = read_sidecar(drive_path)
     return {"kind": "microvib wrench", "engine": engine, "drive": str(Path(drive_path).resolve()),
@@ -122,3 +125,19 @@ def compared_target(wrench, given, meta: dict) -> Path | None:
     if recorded_hash is not None and target_sha256(path) != recorded_hash:
         raise RequestError("target", f"{recorded} has changed since {wrench} was planned for it: give the target")
     return path
+
+
+def read_played(drive, measured, model):
+    """A drive file in ``model``'s units and the wrench measured while it played: ``(time, drive, measured)``.
+
+    Raises :class:`~microvib.errors.InputFileError` naming ``measured`` when its samples are not at the drive's
+    times, or when its sidecar says it is the play of another drive (:func:`~microvib.files.provenance.check_played`).
+    """
+    check_played(drive, measured)
+    blocks = list(SeriesReader(drive, drive_columns(model)).blocks())
+    time, u = np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
+    measured_time, y = read_wrench(measured)
+    if measured_time.shape != time.shape or not np.allclose(measured_time, time, rtol=0, atol=1e-9):
+        raise InputFileError(str(measured), f"its samples are not at the drive's times ({drive}: {time.size} "
+                                            f"samples, this file {measured_time.size})")
+    return time, u, y

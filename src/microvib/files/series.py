@@ -20,9 +20,9 @@ import numpy as np
 
 from ..errors import InputFileError, OutputError
 from ..planning.commands import force_commands
-from ..targets import CHANNELS
+from ..disturbance.targets import CHANNELS
 from .output import atomic_output
-from ..textfile import csv_header, text_lines
+from .textfile import csv_header, text_lines
 
 
 LEG_COLUMNS = tuple(f"f{i}" for i in range(1, 7))
@@ -341,23 +341,6 @@ def read_wrench(path):
                                         f"(|value| <= {MAX_WRENCH:g} N or N m)", line=reader._line_of(row),
                              column=CHANNELS[col])
     return time, values
-
-
-def read_played(drive, measured, model):
-    """A drive file in ``model``'s units and the wrench measured while it played: ``(time, drive, measured)``.
-
-    Raises :class:`~microvib.errors.InputFileError` naming ``measured`` when its samples are not at the drive's
-    times, or when its sidecar says it is the play of another drive (:func:`~microvib.files.provenance.check_played`).
-    """
-    from .provenance import check_played
-    check_played(drive, measured)
-    blocks = list(SeriesReader(drive, drive_columns(model)).blocks())
-    time, u = np.concatenate([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
-    measured_time, y = read_wrench(measured)
-    if measured_time.shape != time.shape or not np.allclose(measured_time, time, rtol=0, atol=1e-9):
-        raise InputFileError(str(measured), f"its samples are not at the drive's times ({drive}: {time.size} "
-                                            f"samples, this file {measured_time.size})")
-    return time, u, y
 
 
 def write_drive_stream(path, stream, monitor=None) -> None:

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputFileError
-from ..targets import CHANNELS, DEFAULT_PHASES_DEG, SampledTarget, ToneTable
+from ..disturbance.targets import CHANNELS, DEFAULT_PHASES_DEG, SampledTarget, ToneTable
 from .series import is_npy, read_time_series
-from ..textfile import csv_header, csv_rows, read_text
+from .textfile import csv_header, csv_rows, read_text
 
 
 DEFAULT_TARGET_NAME = "table4_tones.csv"
@@ -60,7 +60,7 @@ def _read_rows(path, required, optional=()):
 def read_tone_table(path) -> ToneTable:
     """Read a tone table ``frequency_hz,Fx,...,Mz[,phase_Fx,...,phase_Mz]`` (phases in degrees).
 
-    Without phase columns the phases are :data:`~microvib.targets.DEFAULT_PHASES_DEG`
+    Without phase columns the phases are :data:`~microvib.disturbance.targets.DEFAULT_PHASES_DEG`
     (Fy lags Fx by 90 deg, My lags Mx by 90 deg, the rest 0).
     """
     phase_cols = tuple(f"phase_{c}" for c in CHANNELS)
@@ -137,7 +137,7 @@ def read_target(path, mount_point=(0.0, 0.0, 0.0)):
         return default_target()
     kind = target_kind(path)
     if kind == "wheel":
-        from ..config import load_wheel
+        from .wheel_file import load_wheel
         return load_wheel(path, mount_point)
     if kind == "series":
         return read_sampled_target(path)

@@ -1,6 +1,6 @@
 """Amplifier commands for a planned drive: what the coils need to give the planned leg forces.
 
-With voice coils (:mod:`microvib.actuators`) a drive is six amplifier
+With voice coils (:mod:`microvib.mechanics.actuators`) a drive is six amplifier
 commands. A plan gives the leg forces and the motion at its samples; the
 command also needs the force's rate, which is taken from the quintic spline
 through the planned forces (the same spline by which a simulation reads a
@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from .. import compiled
-from ..model import Simulator
-from ..simulation import Trajectory
+from ..mechanics import compiled
+from ..mechanics.model import Simulator
+from ..mechanics.simulation import Trajectory
 from .limits import check_limit
 
 

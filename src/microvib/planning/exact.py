@@ -4,7 +4,7 @@ The physics that makes exact planning possible
 -----------------------------------------------
 With no gravity, the wrench on the mount is minus the rate of change of the
 total momentum ``h = [P; H_O]`` of the moving bodies (docs/paper.md), and
-``h = A(q) nu`` is linear in the twist (:func:`~microvib.dynamics.momentum_matrix`).
+``h = A(q) nu`` is linear in the twist (:func:`~microvib.mechanics.dynamics.momentum_matrix`).
 So a target wrench ``w(t)`` fixes the momentum history
 ``h(t) = -int_0^t w dt`` exactly, and with it the twist ``nu = A(q)^-1 h``;
 the pose follows from one integration of ``nu``. No double integration of an
@@ -35,7 +35,7 @@ the wrench changes only below about ``1/tau`` Hz.
 Reading between samples
 -----------------------
 The plan is exact at the sample times; a simulation or the engine reads the
-drive between samples by the quintic spline of :mod:`microvib.simulation`.
+drive between samples by the quintic spline of :mod:`microvib.mechanics.simulation`.
 """
 
 
@@ -49,11 +49,11 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from .. import compiled
-from ..dynamics import momentum_matrix
+from ..mechanics import compiled
+from ..mechanics.dynamics import momentum_matrix
 from ..errors import MicrovibError, RequestError
-from ..model import MAX_ROTATION, Simulator
-from ..simulation import Trajectory
+from ..mechanics.model import MAX_ROTATION, Simulator
+from ..mechanics.simulation import Trajectory
 from .quadrature import GAUSS_NODES, GAUSS_WEIGHTS, interval_increments, running_integral
 from .request import Plan, PlanRequest, StageProgress, ramped
 from .rest_to_rest import SineCorrection, SplineCorrection
@@ -146,7 +146,7 @@ class ExactPlanStream:
     rule of :func:`~microvib.planning.quadrature.interval_weights` with three samples of look-ahead past
     the chunk, so that chunk boundaries leave no trace; the accelerations
     then follow algebraically from the wrench, and the leg forces from the
-    full inverse dynamics (all in :mod:`microvib.compiled`).
+    full inverse dynamics (all in :mod:`microvib.mechanics.compiled`).
 
     Rest to rest takes a few passes. The first plans the target alone and
     keeps only its net impulse and where it ends up, ``q_1(T)``; the
@@ -269,7 +269,7 @@ class ExactPlanStream:
         """Refuse a motion beyond the small motions of a micro-vibration simulator, before the kernels see it.
 
         Translations above ``model.max_translation`` or rotations above
-        :data:`~microvib.model.MAX_ROTATION` rad mean the target is far too
+        :data:`~microvib.mechanics.model.MAX_ROTATION` rad mean the target is far too
         large for the machine; a non-finite pose means the same, reached by overflow.
         """
         translation = np.max(np.abs(pose[:, :3]), initial=0.0)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import MicrovibError
-from ..model import Simulator
-from ..simulation import Trajectory
-from ..small_motion import frequency_response, motion_response
-from ..targets import ToneTable
+from ..mechanics.model import Simulator
+from ..mechanics.simulation import Trajectory
+from ..mechanics.small_motion import frequency_response, motion_response
+from ..disturbance.targets import ToneTable
 from .request import Plan, PlanRequest, StageProgress, ramped, raised_cosine_envelope
 
 

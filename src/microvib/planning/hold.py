@@ -1,6 +1,6 @@
 """Zero-order hold: pre-compensating a drive for a DAC that holds each sample.
 
-The hold is one kind of drive path (:mod:`microvib.drive_path`, where its response is written once);
+The hold is one kind of drive path (:mod:`microvib.machine.drive_path`, where its response is written once);
 this is its compensation alone, for ``plan --zoh``.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..drive_path import DrivePath, zero_order_hold_response
+from ..machine.drive_path import DrivePath, zero_order_hold_response
 
 __all__ = ["compensate_zero_order_hold", "zero_order_hold_response"]
 
@@ -19,7 +19,7 @@ def compensate_zero_order_hold(forces: np.ndarray, sample_rate: float) -> np.nda
     A zero-order hold passes a tone at ``f`` with gain ``sinc(f/fs)`` and a
     lag of half a sample, ``H(f) = sinc(f/fs) exp(-i pi f/fs)``; dividing the
     drive's spectrum by ``H`` makes the held signal's baseband content equal
-    the plan (:meth:`microvib.drive_path.DrivePath.compensate`).
+    the plan (:meth:`microvib.machine.drive_path.DrivePath.compensate`).
 
     Parameters
     ----------

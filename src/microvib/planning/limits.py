@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import compiled
+from ..mechanics import compiled
 from ..errors import LimitError, MicrovibError
-from ..model import Simulator
-from ..simulation import Trajectory
+from ..mechanics.model import Simulator
+from ..mechanics.simulation import Trajectory
 
 
 def check_limit(name: str, limit, unit: str, time, signal, explain=None) -> None:
@@ -76,7 +76,7 @@ class DriveMonitor:
 
     def _driving_frequency(self, time, signal):
         if self.frequencies is not None:
-            from ..spectrum import extract_tones
+            from ..disturbance.spectrum import extract_tones
             phasors = extract_tones(time, signal[:, None], self.frequencies)
             return float(self.frequencies[int(np.argmax(np.abs(phasors[:, 0])))])
         spectrum = np.abs(np.fft.rfft(signal))

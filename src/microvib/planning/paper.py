@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
 
-from ..dynamics import inverse_dynamics_and_wrench, wrench_matrix
-from ..model import Simulator
-from ..simulation import Trajectory
+from ..mechanics.dynamics import inverse_dynamics_and_wrench, wrench_matrix
+from ..mechanics.model import Simulator
+from ..mechanics.simulation import Trajectory
 from .request import Plan, PlanRequest, StageProgress, ramped
 
 

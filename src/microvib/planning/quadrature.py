@@ -4,7 +4,7 @@
   momentum ``h = -int w dt`` of a target known between samples.
 * A six-point interpolatory rule per interval on samples only (error
   ``0.014 (2 pi f/fs)^6`` for a tone), for the pose ``q = int dq/dt``,
-  with its running integral compiled in :mod:`microvib.compiled`.
+  with its running integral compiled in :mod:`microvib.mechanics.compiled`.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .. import compiled
+from ..mechanics import compiled
 
 # Three-point Gauss-Legendre rule on [0, 1]: exact for polynomials of degree 5.
 GAUSS_NODES = np.array([0.5 - np.sqrt(15) / 10, 0.5, 0.5 + np.sqrt(15) / 10])

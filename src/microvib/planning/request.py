@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import RequestError
-from ..model import Simulator
-from ..simulation import Trajectory
-from ..targets import ToneTable, content_above
+from ..mechanics.model import Simulator
+from ..mechanics.simulation import Trajectory
+from ..disturbance.targets import ToneTable, content_above
 
 #: ``progress(stage, done, total)``: a planner's progress, in samples, after each chunk of each stage.
 StageProgress = Callable[[str, int, int], None]

@@ -1,0 +1,407 @@
+"""``excite``, ``identify``, ``calibrate``, ``iterate`` and ``campaign``: the loop on a machine, step by step or whole."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..errors import MicrovibError, RequestError
+from .app import (ConfigOption, Interrupted, TargetOption, _drive_inputs, _load_target, _write_sidecar, app, user_errors)
+
+
+@app.command()
+@user_errors
+def excite(out: Path = typer.Option(..., "--out", dir_okay=False,
+                                    help="Excitation drive to write: CSV or .npy, in the model's drive units."),
+           config: Optional[Path] = ConfigOption,
+           sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="Drive sample rate [Hz]."),
+           duration: float = typer.Option(10.0, "--duration", help="Length, ramps included [s]."),
+           band: tuple[float, float] = typer.Option((5.0, 500.0), "--band", help="Excited band LO HI [Hz]."),
+           level: float = typer.Option(0.05, "--level", help="RMS per leg [N, or V with [actuators]]."),
+           ramp: float = typer.Option(0.5, "--ramp", help="Raised-cosine ramp in and out [s]."),
+           seed: int = typer.Option(0, "--seed", help="Seed of the random signals.")):
+    """An identification drive: six uncorrelated band-limited random signals, ramped, within the limits.
+
+    In the model's drive units (leg forces, or amplifier commands with
+    [actuators]); max_force is checked on a force drive, max_voltage and
+    max_current (through the amplifier gain) on commands. Writes a sidecar.
+    """
+    import numpy as np
+
+    from ..files.model_file import load_model
+    from ..files import check_outputs, drive_columns, sidecar, write_columns
+    from ..loop.identification import random_excitation
+    from ..planning.limits import check_drive_limits
+
+    check_outputs({"--config": config}, {"--out": out, "the sidecar of --out": sidecar(out)})
+    loaded = load_model(config)
+    model = loaded.simulator
+    time, drive = random_excitation(sample_rate=sample_rate, duration=duration, band=band, level=level, ramp=ramp,
+                                    seed=seed)
+    check_drive_limits(model, time, drive)
+    write_columns(out, drive_columns(model), time, drive)
+    meta = {"kind": "microvib drive", "method": "random excitation", "model": loaded.source,
+            "model_sha256": loaded.sha256, "sample_rate_hz": sample_rate, "duration_s": float(time[-1]),
+            "ramp_s": ramp, "band_hz": list(band), "level_rms": level, "seed": seed, "target": None,
+            "target_sha256": None, "columns": ["time"] + list(drive_columns(model)),
+            "peak": np.max(np.abs(drive), axis=0).tolist()}
+    _write_sidecar(out, meta)
+    typer.echo(f"wrote {out}: {time.size} samples, band {band[0]:g}-{band[1]:g} Hz, {level:g} rms per leg")
+
+
+def _identified(drive: Path, measured: Path, model, resolution: float):
+    """``(time, FrequencyResponse)``: H1 of a played drive and its measurement, the sidecar's ramps left out."""
+    from ..files import read_played, read_sidecar
+    from ..loop.identification import estimate_frf
+
+    time, u, y = read_played(drive, measured, model)
+    ramp = read_sidecar(drive).get("ramp_s") or 0.0
+    return time, estimate_frf(time, u, y, resolution=resolution, window=(time[0] + ramp, time[-1] - ramp))
+
+
+@app.command()
+@user_errors
+def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The excitation drive played."),
+             measured: Path = typer.Option(..., "--measured", dir_okay=False, help="The wrench measured (time,Fx..Mz)."),
+             out: Path = typer.Option(..., "--out", dir_okay=False, help="FRF file to write (.npz)."),
+             resolution: float = typer.Option(1.0, "--resolution", help="Frequency resolution [Hz]."),
+             config: Optional[Path] = ConfigOption):
+    """The 6x6 frequency response from drive to measured wrench (H1), with coherence and condition per line.
+
+    FRF.npz holds frequency_hz (f,), H (f, 6, 6) complex (rows Fx..Mz,
+    columns legs), coherence (f, 6), condition (f,), relative_error (f, 6),
+    blocks and resolution_hz. The ramps named in the drive's sidecar are left
+    out of the estimate.
+    """
+    import numpy as np
+
+    from ..files.model_file import load_model
+    from ..files import atomic_output, check_outputs
+
+    check_outputs({"--drive": drive, "--measured": measured}, {"--out": out})
+    _, result = _identified(drive, measured, load_model(config).simulator, resolution)
+    with atomic_output(out, "wb") as fh:
+        np.savez(fh, **result.as_arrays())
+    band = result.coherence.min(axis=1) > 0.9
+    typer.echo(f"wrote {out}: {result.frequency_hz.size} lines at {result.resolution_hz:g} Hz from {result.blocks} "
+               f"blocks; coherence above 0.9 on {int(band.sum())} lines")
+
+
+@app.command()
+@user_errors
+def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The excitation drive played."),
+              measured: Path = typer.Option(..., "--measured", dir_okay=False,
+                                            help="The wrench it gave (time,Fx..Mz)."),
+              out: Path = typer.Option(..., "--out", dir_okay=False, help="Calibrated model file to write (TOML)."),
+              config: Optional[Path] = ConfigOption,
+              measurement: Optional[Path] = typer.Option(
+                  None, "--measurement", dir_okay=False,
+                  help="A file whose [measurement] table declares the chain (transducer, filters, latency), where "
+                       "--config has none; its sensitivities and cross talk are left for the fit to find."),
+              tolerances: Optional[Path] = typer.Option(
+                  None, "--tolerances", dir_okay=False,
+                  help="The machine's tolerances ([tolerances], as for rig draw): each parameter's prior spread; "
+                       "the example's when omitted."),
+              resolution: float = typer.Option(5.0, "--resolution", help="Frequency resolution of the FRF [Hz]."),
+              band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines fitted LO HI [Hz]; "
+                                                                 "when omitted, every line above three times the "
+                                                                 "design's highest suspension mode and inside the "
+                                                                 "excitation's recorded band (coherent lines only)."),
+              accept: bool = typer.Option(False, "--accept", help="Write the calibrated model even when the fit is "
+                                          "not credible (chi-square far above 1, a parameter on its bound).")):
+    """Fit the design's parameters and drive path to what the machine measured; write the calibrated model.
+
+    Identifies the response from the excitation (H1) and fits, to it and to
+    the excitation record's own low band (the suspension modes, in time from
+    rest), the joints, each leg's force gain (force constant with
+    [actuators]), masses, centroid, inertias, stiffness, damping, the drive
+    path's delay and hold ([drive] hold, delay) and, with a declared chain,
+    its channels' sensitivities and resonances, within 4 prior spreads of the
+    design. A resonance the residual shows is fitted as a mount resonance.
+    Prints each parameter's change, uncertainty and distance from the design,
+    the reduced chi-square, the parameters beyond 3 prior spreads and what the
+    residual shows; refuses (exit 2, no file) a fit that is not credible
+    unless --accept. The calibrated file keeps the design's drive kind and is
+    a valid model and rig file.
+
+    Example: microvib calibrate --drive exc.csv --measured meas.csv --measurement rig.toml --out cal.toml
+    """
+    import numpy as np
+
+    from ..loop.calibration import calibrate as fit
+    from ..files.model_file import load_model, model_file_text
+    from ..files.rig_file import declared_chain, model_rig, read_tolerances
+    from ..files import check_outputs, read_sidecar, sidecar, write_text
+    from ..loop.closed_loop import LOW_BAND_FACTOR
+    from ..mechanics.modes import normal_modes
+    from ..loop.records import low_band_record
+
+    check_outputs({"--drive": drive, "--measured": measured, "--config": config, "--measurement": measurement,
+                   "--tolerances": tolerances}, {"--out": out, "the sidecar of --out": sidecar(out)})
+    loaded = load_model(config)
+    table = loaded.values.get("measurement")
+    if table is None and measurement is not None:
+        table = declared_chain(load_model(measurement).values.get("measurement", {}))
+    design_rig = model_rig(loaded, table or {})
+    priors = {} if tolerances is None else read_tolerances(tolerances)[0]     # the rest: calibration's defaults
+    time, frf = _identified(drive, measured, loaded.simulator, resolution)
+    fs = 1.0 / (time[1] - time[0])
+    from ..loop.calibration import MODE_MARGIN
+    from ..files import read_played
+    _, u, y = read_played(drive, measured, loaded.simulator)
+    cutoff = LOW_BAND_FACTOR * MODE_MARGIN * float(np.max(normal_modes(loaded.simulator).frequencies_hz))
+    record = low_band_record(time, u, y, cutoff_hz=cutoff) if cutoff < 0.2 * fs else None
+    records = [record] if record is not None and np.all(np.isfinite(record.sigma)) else []
+    from tqdm import tqdm
+    with tqdm(desc="fitting", unit=" model evaluations", disable=None, leave=False) as bar:
+        excited = read_sidecar(drive).get("band_hz")          # an excite drive records its band
+        result = fit(design_rig, frf, sample_rate=fs, band=band, priors=priors, records=records,
+                     excited=tuple(excited) if isinstance(excited, list) and len(excited) == 2 else None,
+                     progress=lambda n: bar.update(n - bar.n))
+    typer.echo(result.table())
+    typer.echo(f"\nmisfit of the response over {result.lines} lines ({result.band_hz[0]:g}-{result.band_hz[1]:g} "
+               f"Hz): design {result.misfit_design_pct:.3g} %, calibrated {result.misfit_pct:.3g} %; "
+               f"{result.record_samples} samples of the record's low band (below {cutoff:.3g} Hz) fitted too")
+    typer.echo(result.verdict())
+    if result.indistinguishable:
+        typer.echo(f"{len(result.indistinguishable)} combinations the data cannot tell apart (kept near the design); "
+                   "the largest components of the five weakest:")
+        for info, combo in result.indistinguishable[:5]:
+            typer.echo(f"  information {info:.2g}: " + " ".join(f"{c:+.2f} {n}" for n, c in combo))
+    if not result.credible and not accept:
+        raise MicrovibError("the calibration is not credible (" + "; ".join(result.reasons) + "); nothing written. "
+                            "Declare what the model lacks, widen --tolerances where the machine may be further "
+                            "off, or write it all the same with --accept")
+    chain = result.measurement_table(table) if table else (
+        result.measurement_table({}) if result.rig.mount_frequency is not None else None)
+    text = model_file_text(result.model, f"{loaded.source} calibrated by microvib calibrate\nfrom {drive} and "
+                                         f"{measured}: misfit {result.misfit_design_pct:.3g} % -> "
+                                         f"{result.misfit_pct:.3g} %, reduced chi-square "
+                                         f"{result.reduced_chi_square:.3g}", chain, result.path)
+    write_text(out, text)
+    _write_sidecar(out, {"kind": "microvib calibration", "design": loaded.source, "design_sha256": loaded.sha256,
+                         "drive": str(drive.resolve()), "measured": str(measured.resolve()),
+                         "resolution_hz": resolution, "accepted_anyway": not result.credible, **result.summary()})
+    typer.echo(f"wrote {out}")
+
+
+@app.command()
+@user_errors
+def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The drive played, D_k."),
+            measured: Path = typer.Option(..., "--measured", dir_okay=False, help="What it gave, M_k (time,Fx..Mz)."),
+            out: Path = typer.Option(..., "--out", dir_okay=False, help="The corrected drive D_k+1 to write."),
+            target: Optional[Path] = typer.Option(None, "--target", dir_okay=False,
+                                                  help="Tone table or constant-speed wheel; from the drive's "
+                                                       "provenance when omitted."),
+            frf_file: Optional[Path] = typer.Option(None, "--frf", dir_okay=False,
+                                                    help="Identified response (FRF.npz); the model's when omitted."),
+            config: Optional[Path] = ConfigOption,
+            gain: float = typer.Option(1.0, "--gain", help="B, the step's gain (0 < B <= 1.5)."),
+            rcond: float = typer.Option(1e-3, "--rcond", help="Singular values of H below this fraction of the "
+                                                              "largest are left out of its inverse."),
+            band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines corrected LO HI [Hz] "
+                                                               "(time series); when omitted, where the target has "
+                                                               "content (all but 1e-8 of its energy) and the "
+                                                               "response is known.")):
+    """One drive correction, d_k+1 = d_k + B H^+ (r - y_k), tone by tone or line by line.
+
+    Tone targets (tone tables, constant-speed wheels) are corrected tone by
+    tone; time series and wheel run-ups line by line of the record's Fourier
+    transform. Prints the error before the step (per tone and channel; or
+    each channel's RMS error and TRAC, with the error spectrum in the
+    sidecar) and records it in the new drive's sidecar; refuses a step whose
+    error grew since the last one (the loop diverges, or stalls at the noise
+    floor: within four times the measurement's noise), notes a step that
+    gained less than a tenth, and refuses any drive beyond the limits.
+    Without --frf the response is the model's, through the measuring chain
+    its file declares.
+    """
+    import numpy as np
+
+    from ..files.model_file import load_model
+
+    from ..files.rig_file import model_rig
+    from ..files import check_outputs, compared_target, drive_columns, read_played, read_sidecar, sidecar, write_columns
+    from ..loop.iteration import check_gain, check_rcond
+    from ..loop.closed_loop import iterate_drive
+    from ..planning.limits import check_drive_limits
+    from ..disturbance.wheel import WheelModel, wheel_tone_table
+
+    check_gain(gain)
+    check_rcond(rcond)
+    check_outputs(_drive_inputs(drive, config) | {"--measured": measured, "--frf": frf_file, "--target": target},
+                  {"--out": out, "the sidecar of --out": sidecar(out)})
+    loaded = load_model(config)
+    model = loaded.simulator
+    drive_meta = read_sidecar(drive)
+    target_path = compared_target(drive, target, drive_meta)
+    tgt = _load_target(target_path, model)
+    if isinstance(tgt, WheelModel) and tgt.speed.duration <= 0:
+        tgt = wheel_tone_table(tgt)             # a constant-speed wheel: its tones
+    time, d, y = read_played(drive, measured, model)
+    ramp = drive_meta.get("ramp_s")
+    if ramp is None:
+        raise MicrovibError(f"no ramp known for {drive}: its sidecar must record ramp_s")
+    frf_data = None
+    if frf_file is not None:
+        from ..files import read_frf
+        frf_data = read_frf(frf_file)
+    previous_meta = drive_meta.get("iteration") or {}
+    step = iterate_drive(tgt, time, d, y, ramp=ramp, rig=model_rig(loaded), frf=frf_data, band=band, gain=gain,
+                         rcond=rcond, previous_error=previous_meta.get("max_error_pct_before"))
+    record, report = step.record, step.report
+    if step.note is not None:
+        typer.echo(f"note: {step.note}", err=True)
+    check_drive_limits(model, time, step.drive)
+    write_columns(out, drive_columns(model), time, step.drive)
+    kept = {k: v for k, v in drive_meta.items() if k not in ("legs", "diagnostics")}     # stale for the new drive
+    meta = {**kept, "method": "iterated", "drive": str(drive.resolve()), "measured": str(measured.resolve()),
+            "peak": np.max(np.abs(step.drive), axis=0).tolist(),
+            "iteration": {"gain": gain, "rcond": rcond, "response": str(frf_file) if frf_file else "model", **record,
+                          "step": int(previous_meta.get("step", 0)) + 1}}
+    _write_sidecar(out, meta)
+    typer.echo(f"{report}; wrote {out}")
+
+
+@app.command()
+@user_errors
+def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folder for every drive, measurement, "
+                                      "the FRF, the calibrated model, summary.json and report.html (new or empty)."),
+             rig: Optional[Path] = typer.Option(None, "--rig", dir_okay=False,
+                                                help="Rig file to play on; the example rig when neither --rig nor "
+                                                     "--player is given."),
+             player: Optional[str] = typer.Option(None, "--player", help="Your acquisition instead: a command with "
+                                                  "{drive} and {measured} in it (run without a shell)."),
+             config: Optional[Path] = ConfigOption,
+             target: Optional[Path] = TargetOption,
+             measurement: Optional[Path] = typer.Option(
+                 None, "--measurement", dir_okay=False,
+                 help="A file whose [measurement] table declares the chain, where --config has none (with --rig: "
+                      "the rig file's own declaration, less its sensitivities and cross talk)."),
+             iterations: int = typer.Option(5, "--iterations", help="Plays of the target's drive, at most."),
+             tolerance: float = typer.Option(0.1, "--tolerance", help="Error to reach [%]: each tone's "
+                                             "amplitude, or each channel's RMS for a time series."),
+             phase_tolerance: float = typer.Option(0.1, "--phase-tolerance",
+                                                   help="Each tone's phase error to reach [deg]."),
+             sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="Drive and acquisition rate [Hz]."),
+             duration: float = typer.Option(0.6, "--duration", help="First drive's length for tones and "
+                                            "constant-speed wheels [s] (a run-up or a series takes its own)."),
+             max_duration: float = typer.Option(12.0, "--max-duration", help="Longest tone drive [s]: later "
+                                                "drives are made as long as the measured noise needs, up to this."),
+             excitation_duration: float = typer.Option(4.0, "--excitation-duration",
+                                                       help="Length of the identification drive [s], ramps "
+                                                            "included: six uncorrelated random signals from 2 Hz up "
+                                                            "(the suspension modes) to 1 kHz."),
+             level: float = typer.Option(0.5, "--level", help="Excitation RMS of leg force per leg [N]; with "
+                                         "[actuators] the commands that give it through the design's coils."),
+             gain: float = typer.Option(1.0, "--gain", help="B, the correction's gain (0 < B <= 1.5)."),
+             accept_calibration: bool = typer.Option(False, "--accept-calibration",
+                                                     help="Plan on the calibration even when it is not credible "
+                                                          "(chi-square far above 1, a parameter on its bound)."),
+             player_timeout: float = typer.Option(600.0, "--player-timeout",
+                                                  help="Seconds one play of --player may take before it is "
+                                                       "stopped [s]."),
+             engine: bool = typer.Option(False, "--engine", help="Play the rig's machine in the MuJoCo engine "
+                                         "instead of the virtual rig: no hold (the engine reads the drive by "
+                                         "spline), its own integrator, the rig's noise on the wrench and its delay "
+                                         "and latency; needs the optional extra.")):
+    """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
+
+    The calibration fits the drive path (hold, delay) and the mechanics to the
+    identified response and to the excitation's own low band (the suspension
+    modes); a fit that is not credible is not planned on. Each step corrects
+    the best drive so far, with less gain where the response is uncertain;
+    a play that came out worse is stepped back (half the step, replayed), and
+    the design's own plan is played when it would have done better. Tone
+    drives start at --duration and are made as long as the measured noise
+    needs (up to --max-duration). Stops at the tolerance, after --iterations
+    plays, at the noise floor, or when stepping back does not help; keeps the
+    best drive. Writes every drive and measurement as it is played, frf.npz,
+    calibrated.toml, summary.json and report.html into --out. A campaign that
+    fails partway keeps what it measured; the same command again goes on from
+    there without playing again what was played.
+
+    Example: microvib campaign --target src/microvib/data/example_tones.csv --rig
+    src/microvib/data/example_rig.toml --out campaign-out
+    """
+    import math
+    from importlib import resources
+
+    import numpy as np
+
+    from ..campaign import CampaignFolder, CampaignSettings, run_campaign
+    from ..files.model_file import load_model
+    from ..files.rig_file import declared_chain, load_rig
+    from ..files.players import CommandPlayer
+    from ..machine.rig import RigPlayer
+
+    if rig is not None and player is not None:
+        raise MicrovibError("give --rig or --player, not both")
+    if engine and player is not None:
+        raise MicrovibError("--engine plays a rig's machine in the engine: give --rig, not --player")
+    if not (iterations >= 1):
+        raise MicrovibError(f"--iterations must be at least 1, got {iterations}")
+    for name, value in (("--tolerance", tolerance), ("--phase-tolerance", phase_tolerance),
+                        ("--player-timeout", player_timeout)):
+        if not (value > 0 and math.isfinite(value)):
+            raise MicrovibError(f"{name} must be positive, got {value!r}")
+    if not (math.isfinite(duration) and 0 < duration <= max_duration):
+        raise MicrovibError(f"--duration must be positive and at most --max-duration ({max_duration:g} s), "
+                            f"got {duration!r}")
+    band_top = min(1000.0, 0.2 * sample_rate) if math.isfinite(sample_rate) and sample_rate > 0 else 1000.0
+    settings = CampaignSettings(sample_rate=sample_rate, excitation_duration=excitation_duration,
+                                excitation_level=level, duration=duration, max_duration=max_duration,
+                                iterations=iterations, tolerance_pct=tolerance, tolerance_deg=phase_tolerance,
+                                gain=gain, accept_calibration=accept_calibration, excitation_band=(2.0, band_top))
+    try:                                    # every option before any work or any folder
+        settings.check()
+    except RequestError as exc:             # the settings' names, as the options spell them
+        names = {"excitation_level": "level", "tolerance_pct": "tolerance", "tolerance_deg": "phase_tolerance"}
+        raise RequestError(names.get(exc.parameter, exc.parameter), exc.message) from None
+    folder = CampaignFolder(out)            # refuses a folder that holds anything but this campaign's leftovers
+    design = load_model(config)
+    chain = None
+    if measurement is not None:
+        chain = declared_chain(load_model(measurement).values.get("measurement", {}))
+    if player is not None:
+        play = CommandPlayer(player, timeout=player_timeout)
+    else:
+        rig_path = rig if rig is not None else resources.files("microvib.data").joinpath("example_rig.toml")
+        loaded_rig = load_rig(rig_path)
+        design_kind, rig_kind = (m.actuators is not None for m in (design.simulator, loaded_rig.rig.machine))
+        if design_kind != rig_kind:
+            what = {True: "amplifier commands [V]", False: "leg forces [N]"}
+            raise MicrovibError(f"the design's drive is {what[design_kind]} but the rig {rig_path} takes "
+                                f"{what[rig_kind]}: both must have [actuators], or neither")
+        if engine:
+            from ..machine.engine import EnginePlayer
+            r = loaded_rig.rig
+            density = np.broadcast_to(np.asarray(r.noise_density, dtype=float), (r.channels,))
+            if r.plate is not None:        # the plate's channel noise as the wrench's (the makers' formulae)
+                W = r.plate.wrench_from_channels(np.eye(8)).T
+                density = np.sqrt((W**2) @ density**2)
+            play = EnginePlayer(r.machine, noise_density=density, delay=r.path.delay + r.latency, seed=r.seed)
+            chain = {}                     # the engine measures the wrench itself
+            typer.echo(f"playing {rig_path}'s machine in the MuJoCo engine", err=True)
+        else:
+            play = RigPlayer(loaded_rig.rig)
+            if chain is None:
+                chain = declared_chain(loaded_rig.model.values.get("measurement", {}))
+            typer.echo(f"playing on the rig {rig_path}", err=True)
+    tgt = _load_target(target, design.simulator)
+    try:
+        summary = run_campaign(folder, design, play, tgt, chain_table=chain, settings=settings,
+                               progress=lambda m: typer.echo(m, err=True))
+    except (MicrovibError, Interrupted) as exc:
+        folder.fail(str(exc) if isinstance(exc, MicrovibError) else "interrupted")
+        kept = folder.kept()
+        what = (f"interrupted ({signal.Signals(exc.signum).name})" if isinstance(exc, Interrupted)
+                else f"error: {exc}")
+        typer.echo(what, err=True)
+        typer.echo(f"kept {kept} in {out}; run the same command again to go on from there (what was measured is "
+                   "not played again)" if kept else f"nothing was measured; {out} is left as it was", err=True)
+        raise typer.Exit(128 + exc.signum if isinstance(exc, Interrupted) else 2) from None
+    typer.echo(f"{summary['stopped']}; best drive {out / str(summary['final_drive'])}")

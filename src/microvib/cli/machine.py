@@ -1,0 +1,140 @@
+"""``plate``, ``rig run`` and ``rig draw``: a force plate's channels, the virtual rig, and machines drawn as built."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..errors import MicrovibError, RequestError
+from .app import (ConfigOption, _drive_inputs, _progress_bar,
+                  _write_sidecar, app, rig_app, user_errors)
+
+
+@app.command()
+@user_errors
+def plate(plate_file: Path = typer.Option(..., "--plate", dir_okay=False,
+                                          help="Plate file (TOML with a [plate] table): sensor offsets, depth, "
+                                               "where the mount point sits."),
+          channels: Path = typer.Option(..., "--channels", dir_okay=False,
+                                        help="The plate's eight channels: CSV (time,fx12,fx34,fy14,fy23,fz1..fz4) "
+                                             "[s, N] or .npy."),
+          out: Path = typer.Option(..., "--out", dir_okay=False,
+                                   help="Wrench file to write: CSV (time,Fx..Mz) or .npy.")):
+    """Eight measured force-plate channels to the wrench on the mount about O, in microvib's convention.
+
+    Applies the plate makers' formulae (sums of the sensor channels and their
+    moments about the sensor-plane centre), moves the moment to the mount
+    point O on the top surface and turns the plate frame (z down) into the
+    simulator's base frame (z up). Streams block by block.
+    """
+    import hashlib
+
+    from ..files.plate_file import load_plate
+    from ..files import SeriesReader, SeriesWriter, check_outputs, sidecar
+    from ..machine.plate import PLATE_CHANNELS
+    from ..disturbance.targets import CHANNELS
+
+    check_outputs({"--plate": plate_file, "--channels": channels, "the sidecar of --channels": sidecar(channels)},
+                  {"--out": out, "the sidecar of --out": sidecar(out)})
+    force_plate = load_plate(plate_file)
+    reader = SeriesReader(channels, PLATE_CHANNELS)
+    with SeriesWriter(out, CHANNELS, rows=reader.rows) as writer:
+        for time, values in reader.blocks():
+            writer.write(time, force_plate.wrench_from_channels(values))
+    meta = {"kind": "microvib wrench", "engine": "force plate", "channels": str(channels.resolve()),
+            "plate": str(plate_file.resolve()),
+            "plate_sha256": hashlib.sha256(plate_file.read_bytes()).hexdigest(),
+            "target": None, "target_sha256": None, "ramp_s": None, "columns": ["time"] + list(CHANNELS)}
+    _write_sidecar(out, meta)
+    typer.echo(f"wrote {out}: {reader.rows} samples")
+
+
+@rig_app.command("run")
+@user_errors
+def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
+                                          help="Rig file: a model file (the machine as built) with an optional "
+                                               "[measurement] table."),
+            drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive file: CSV (time,f1..f6) or .npy."),
+            out: Path = typer.Option(..., "--out", dir_okay=False,
+                                     help="Measured wrench to write: CSV (time,Fx..Mz) or .npy."),
+            raw: Optional[Path] = typer.Option(None, "--raw", dir_okay=False,
+                                               help="Also write the plate's eight measured channels (plate rigs).")):
+    """Play a drive on the virtual rig: held by the DAC, saturated at max_force, measured with noise and delay.
+
+    Writes the measured wrench on the mount about O (for a plate rig, the
+    measured channels converted by the makers' formulae) and a sidecar with
+    the rig's and the drive's SHA-256, the seed, the samples clipped at
+    max_force and the latency applied. The noise of a play is drawn from the
+    rig's seed and the drive's hash: same rig and drive, same bytes; another
+    drive, other noise, as on hardware.
+    """
+    import contextlib
+    import dataclasses
+    import hashlib
+
+    from ..files.rig_file import load_rig
+    from ..files import SeriesReader, SeriesWriter, check_outputs, drive_columns, sidecar
+    from ..machine.plate import PLATE_CHANNELS
+    from ..disturbance.targets import CHANNELS
+
+    outputs = {"--out": out, "the sidecar of --out": sidecar(out), "--raw": raw}
+    check_outputs(_drive_inputs(drive, None) | {"--rig": rig_file}, outputs)
+    loaded = load_rig(rig_file)
+    drive_sha = hashlib.sha256(drive.read_bytes()).hexdigest()
+    # hardware's noise differs from play to play: the noise is drawn from the rig's seed and the drive's hash,
+    # so the same drive on the same rig gives the same bytes and another drive other noise
+    rig = dataclasses.replace(loaded.rig, seed=int(hashlib.sha256(f"{loaded.rig.seed}:{drive_sha}".encode())
+                                                   .hexdigest()[:15], 16))
+    if raw is not None and rig.plate is None:
+        raise RequestError("raw", "this rig measures the wrench itself (no [measurement.plate]): no raw channels")
+    reader = SeriesReader(drive, drive_columns(rig.machine))
+    saturated, latency = 0, 0
+    with _progress_bar(reader.rows, "rig", unit="samples") as bar, \
+            SeriesWriter(out, CHANNELS, rows=reader.rows) as writer, contextlib.ExitStack() as stack:
+        raw_writer = stack.enter_context(SeriesWriter(raw, PLATE_CHANNELS, rows=reader.rows)) if raw else None
+        for piece in rig.run_blocks(reader.blocks()):
+            writer.write(piece.time, piece.measured)
+            if raw_writer is not None:
+                raw_writer.write(piece.time, piece.raw)
+            saturated, latency = saturated + piece.saturated_samples, piece.latency_samples
+            bar.update(piece.time.size)
+    from ..files import read_sidecar
+    drive_meta = read_sidecar(drive)
+    meta = {"kind": "microvib wrench", "engine": "virtual rig", "rig": str(rig_file.resolve()),
+            "rig_sha256": loaded.model.sha256, "seed": loaded.rig.seed, "noise_seed": rig.seed,
+            "drive": str(drive.resolve()), "drive_sha256": drive_sha,
+            "target": drive_meta.get("target"), "target_sha256": drive_meta.get("target_sha256"),
+            "ramp_s": drive_meta.get("ramp_s"), "saturated_samples": saturated, "latency_samples": latency,
+            "oversampling": rig.oversampling, "columns": ["time"] + list(CHANNELS)}
+    _write_sidecar(out, meta)
+    note = f"; {saturated} drive samples clipped at max_force" if saturated else ""
+    typer.echo(f"wrote {out}: {reader.rows} samples{note}")
+
+
+@rig_app.command("draw")
+@user_errors
+def rig_draw(tolerances: Path = typer.Option(..., "--tolerances", dir_okay=False,
+                                             help="Tolerance file: [tolerances] (joint offsets [m], relative mass, "
+                                                  "inertia, stiffness, force-gain and sensitivity spreads, damping "
+                                                  "[N s/m]) and an optional [measurement] to copy."),
+             seed: int = typer.Option(..., "--seed", help="Seed of the draw: the same seed, the same machine."),
+             out: Path = typer.Option(..., "--out", dir_okay=False, help="Rig file to write (TOML)."),
+             config: Optional[Path] = ConfigOption):
+    """Draw a machine as built at random from a design model and tolerances; write it as a rig file."""
+    from ..files.model_file import load_model
+    from ..files.rig_file import draw_rig_text, load_rig
+    from ..files import check_outputs, write_text
+
+    if seed < 0:
+        raise MicrovibError(f"--seed must be a whole number >= 0, got {seed}")
+    check_outputs({"--config": config, "--tolerances": tolerances}, {"--out": out})
+    text = draw_rig_text(load_model(config), tolerances, seed)
+    write_text(out, text)
+    try:
+        load_rig(out)
+    except MicrovibError:
+        out.unlink()
+        raise
+    typer.echo(f"wrote {out}: a machine drawn with seed {seed}")

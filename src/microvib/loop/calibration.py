@@ -1,0 +1,494 @@
+"""Calibration: fit a model's parameters, its drive path and its chain to what a machine measured.
+
+The data
+--------
+* an identified response ``H_m(f)`` from the drive to the measured wrench
+  (:mod:`microvib.loop.identification`) with each element's standard error
+  ``s(f)``, on the lines above :data:`MODE_MARGIN` times the design's highest
+  suspension mode (below, its blocks smear the modes);
+* optionally played records: each one's low band in time
+  (:class:`~microvib.loop.records.LowBandRecord`, the suspension modes from the
+  record's own transient) and tone plays' phasors
+  (:class:`~microvib.loop.records.TonePhasors`).
+
+The model of it is the rig's small-motion response
+(:meth:`microvib.machine.rig.VirtualRig.response`): the drive path's hold and delay
+(:mod:`microvib.machine.drive_path`), the legs' gains, the machine's
+``drive_response`` (eqs. 43, 48, 68) and the measuring chain. The
+parameters ``p``:
+
+* the twelve joints, each ``[x, y, z]`` in ``{B}``;
+* each leg's actual over commanded force (``force_gain``), or with
+  ``[actuators]`` each coil's force constant;
+* the platform's mass, centroid and principal inertias, the legs' mass (one
+  factor for both parts of all six), the legs' stiffness and damping;
+* with a declared measuring chain, the matrix that the acquisition makes of
+  the wrench (its channels' sensitivities and cross talk, as they add up at
+  the wrench: ``y = O w``, 36 entries about the identity) and, where it
+  declares a sensor resonance or a mount resonance, their frequency and
+  damping ratio;
+* the drive path's delay, a nuisance parameter without a prior (no machine
+  tolerance says where it is), and its hold, chosen between ``"zoh"`` and
+  ``"none"`` by the misfit.
+
+A delay of tens of samples is far outside a local fit's reach (a phase of
+``2 pi f tau`` that wraps many times over the band). It is found first by a
+coarse search (:func:`coarse_delay`): the delay that best aligns the
+measured response with the design's, line by line, found on a grid of
+steps below a tenth of the highest line's period.
+
+The fit is regularised least squares (a maximum a posteriori fit): with
+``z = (p - p_0) / sigma`` the parameters in units of their prior spread about
+the design (the tolerance of a machine as built),
+
+    minimise  sum |(H(p, f) - H_m(f)) / s(f)|^2  +  sum_records |r|^2  +  |z|^2,   |z_k| <= BOUND,
+
+by ``scipy.optimize.least_squares`` (trust-region reflective). The standard
+error ``s`` has a floor of :data:`MODEL_FLOOR` of the row's largest entry and
+a record's noise one of :data:`RECORD_FLOOR` of its channel's RMS, for what
+the small-motion model and the estimator cannot reproduce (leakage, images
+of the hold, the motion's own nonlinearity). The uncertainty of each
+parameter is the posterior covariance ``(J^T J)^-1``, scaled by the reduced
+chi-square where that is above one. Directions of ``z`` in which the data
+give less information than the prior (eigenvalues of the data's ``J_d^T
+J_d`` below one) are combinations the measurement cannot tell apart.
+
+Trust
+-----
+A fit that absorbs into the mechanics what it does not model shows it in
+two ways: a reduced chi-square far above one, and parameters pushed against
+their bounds though the machine is within its tolerances. A calibration is
+*credible* when its reduced chi-square is at most
+:data:`MAX_REDUCED_CHI_SQUARE` and no parameter with a prior ends on its
+bound; parameters beyond :data:`SUSPECT_SIGMA` prior spreads are named.
+What the residual ``H_m / H`` shows beyond that (a resonance, a delay, a
+gain trend the model lacks) is named by :func:`residual_structure`; a
+resonance is then fitted as a mount resonance where the chain declares
+none, and kept where it explains the data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..errors import MicrovibError, ModelError
+from ..machine.drive_path import HOLDS, DrivePath
+from ..mechanics.model import Simulator
+from ..mechanics.modes import normal_modes
+from .parameters import BOUND, DEFAULT_PRIORS, Parameter, Parametrisation
+from .residuals import coarse_delay, residual_structure
+
+__all__ = ["BOUND", "Calibration", "DEFAULT_PRIORS", "MAX_REDUCED_CHI_SQUARE", "MODE_MARGIN", "Parameter",
+           "SUSPECT_SIGMA", "calibrate", "coarse_delay", "residual_structure"]
+
+#: Parameters at or beyond this many prior standard deviations are named as suspect.
+SUSPECT_SIGMA = 3.0
+#: A credible fit's reduced chi-square is at most this.
+MAX_REDUCED_CHI_SQUARE = 10.0
+#: The standard error's floor, relative to the largest entry of the row (model and estimator bias).
+MODEL_FLOOR = 2e-3
+#: A record's noise floor, relative to its channel's RMS (the small-motion model's own error on a record).
+RECORD_FLOOR = 2e-3
+#: Without a band, lines below this many times the design's highest suspension mode are left out.
+MODE_MARGIN = 3.0
+#: Lines whose smallest multiple coherence is below this are left out of the fit.
+MIN_COHERENCE = 0.5
+#: Another hold than the design's is chosen only when its chi-square is below the design's over this.
+HOLD_MARGIN = 1.02
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A fit's result.
+
+    Attributes
+    ----------
+    rig : VirtualRig
+        The calibrated machine (``rig.machine``), drive path (``rig.path``) and measuring chain; noise and
+        seed as the design's.
+    parameters : list of Parameter
+    fitted, uncertainty : ndarray (p,)
+        Each parameter's fitted value and one standard deviation, units of :attr:`Parameter.unit`.
+    misfit_design_pct, misfit_pct : float
+        RMS of ``|H - H_m|`` over the fitted lines, relative to the RMS of ``|H_m|``, before (the design, its
+        declared path) and after.
+    reduced_chi_square : float
+        The data's weighted sum of squares per degree of freedom at the optimum.
+    indistinguishable : list of (float, list of (str, float))
+        Combinations the data cannot tell apart: the information the data give on each (relative to the
+        prior's, < 1) and its largest components (parameter name, coefficient of the unit direction in ``z``).
+    lines : int
+        Frequency lines fitted.
+    band_hz : (float, float)
+    evaluations : int
+    hold_chi_square : dict
+        The reduced chi-square each hold tried reached (the lower chose the path's hold).
+    findings : list of str
+        What the residual shows that the model lacks, and what was done about it.
+    suspect : list of str
+        Parameters at or beyond :data:`SUSPECT_SIGMA` prior spreads of the design.
+    on_bound : list of str
+        Parameters held at their bound (:data:`BOUND` spreads).
+    credible : bool
+    reasons : list of str
+        Why not, when not credible.
+    record_samples : int
+        Samples of played records in the fit.
+    """
+
+    rig: object
+    parameters: list
+    fitted: np.ndarray
+    uncertainty: np.ndarray
+    misfit_design_pct: float
+    misfit_pct: float
+    reduced_chi_square: float
+    indistinguishable: list
+    lines: int
+    band_hz: tuple
+    evaluations: int
+    hold_chi_square: dict = field(default_factory=dict)
+    findings: list = field(default_factory=list)
+    suspect: list = field(default_factory=list)
+    on_bound: list = field(default_factory=list)
+    credible: bool = True
+    reasons: list = field(default_factory=list)
+    record_samples: int = 0
+    _shape: object = field(default=None, repr=False, compare=False)
+    _z: np.ndarray = field(default=None, repr=False, compare=False)
+    _covariance: np.ndarray = field(default=None, repr=False, compare=False)
+
+    @property
+    def model(self) -> Simulator:
+        return self.rig.machine
+
+    @property
+    def path(self) -> DrivePath:
+        return self.rig.path
+
+    def table(self) -> str:
+        """Each parameter's design, fitted value, change, uncertainty and distance from the design in prior
+        spreads, one line each; suspect ones marked."""
+        rows = [f"{'parameter':<30}{'design':>14}{'fitted':>14}{'change':>12}{'+-':>11}{'sigmas':>8}  unit"]
+        for p, value, sd in zip(self.parameters, self.fitted, self.uncertainty):
+            sigmas = f"{(value - p.design) / p.sigma:8.2f}" if p.prior else f"{'-':>8}"
+            mark = "  <- on its bound" if p.name in self.on_bound else ("  <- suspect" if p.name in self.suspect
+                                                                       else "")
+            rows.append(f"{p.name:<30}{p.design:>14.6g}{value:>14.6g}{value - p.design:>12.3g}{sd:>11.2g}"
+                        f"{sigmas}  {p.unit}{mark}")
+        return "\n".join(rows)
+
+    def verdict(self) -> str:
+        """One paragraph: the fit's chi-square, its path, what it found, and whether it can be trusted."""
+        text = [f"reduced chi-square {self.reduced_chi_square:.3g} (credible up to {MAX_REDUCED_CHI_SQUARE:g}); "
+                f"drive path: {self.path.describe()}"
+                + (" (" + ", ".join(f"{h}: chi-square {c:.3g}" for h, c in self.hold_chi_square.items()) + ")"
+                   if len(self.hold_chi_square) > 1 else "")]
+        if self.suspect:
+            text.append(f"{len(self.suspect)} parameters at or beyond {SUSPECT_SIGMA:g} prior spreads: "
+                        + ", ".join(self.suspect[:8]) + (" ..." if len(self.suspect) > 8 else ""))
+        text += self.findings
+        text.append("the calibration is credible" if self.credible else
+                    "the calibration is NOT credible: " + "; ".join(self.reasons))
+        return "\n".join(text)
+
+    def measurement_table(self, declared: dict) -> dict:
+        """The declared ``[measurement]`` table with the fitted sensitivities and resonances in it (a calibrated
+        rig file's)."""
+        table, rig = dict(declared), self.rig
+        if any(p.name.startswith("measurement.output_matrix") for p in self.parameters):
+            table["output_matrix"] = rig._output.tolist()
+        if rig.natural_frequency is not None:
+            table["natural_frequency"] = float(np.mean(rig.natural_frequency))
+            table["damping_ratio"] = float(np.mean(rig.damping_ratio))
+        if rig.mount_frequency is not None:
+            table["mount_frequency"] = float(rig.mount_frequency)
+            table["mount_damping_ratio"] = float(rig.mount_damping_ratio)
+        return table
+
+    def response_spread(self, frequencies, sample_rate: float, draws: int = 24, seed: int = 0) -> np.ndarray:
+        """How far the machine's response may lie from the calibrated one, relative, per frequency (f,).
+
+        The largest ``||H_draw - H|| / ||H||`` (spectral norms) over ``draws`` parameter sets drawn from the
+        posterior (a Gaussian of the fit's covariance about the optimum, seeded): the relative error of the
+        model's response that the data allow.
+        """
+        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        H = self.rig.response(f, sample_rate)
+        if self._shape is None or self._covariance is None:
+            return np.zeros(f.size)
+        rng = np.random.default_rng(seed)
+        try:
+            factor = np.linalg.cholesky(self._covariance + 1e-12 * np.eye(self._z.size))
+        except np.linalg.LinAlgError:
+            w, V = np.linalg.eigh(self._covariance)
+            factor = V * np.sqrt(np.clip(w, 0, None))
+        norm = np.linalg.norm(H, ord=2, axis=(1, 2))
+        worst = np.zeros(f.size)
+        for _ in range(draws):
+            z = self._z + factor @ rng.standard_normal(self._z.size)
+            try:
+                drawn = self._shape.rig(z).response(f, sample_rate)
+            except ModelError:
+                continue
+            worst = np.maximum(worst, np.linalg.norm(drawn - H, ord=2, axis=(1, 2)) / norm)
+        return worst
+
+    def summary(self) -> dict:
+        """The result as JSON-ready values (a calibrated model's sidecar)."""
+        return {"parameters": [{"name": p.name, "unit": p.unit, "design": p.design, "fitted": float(v),
+                                "change": float(v - p.design), "uncertainty": float(s),
+                                "prior_sigma": p.sigma if p.prior else None,
+                                "sigmas_from_design": float((v - p.design) / p.sigma) if p.prior else None}
+                               for p, v, s in zip(self.parameters, self.fitted, self.uncertainty)],
+                "misfit_design_pct": self.misfit_design_pct, "misfit_pct": self.misfit_pct,
+                "reduced_chi_square": self.reduced_chi_square, "lines": self.lines, "band_hz": list(self.band_hz),
+                "record_samples": self.record_samples, "evaluations": self.evaluations,
+                "path": {"hold": self.path.hold, "delay_s": self.path.delay},
+                "hold_chi_square": dict(self.hold_chi_square), "findings": list(self.findings),
+                "suspect": list(self.suspect), "on_bound": list(self.on_bound), "credible": self.credible,
+                "reasons": list(self.reasons),
+                "indistinguishable": [{"information": float(info), "combination": [[n, float(c)] for n, c in combo]}
+                                      for info, combo in self.indistinguishable]}
+
+
+def _selected_lines(design_rig, frf, band, excited):
+    """The identified response's lines the fit uses: finite, coherent, in the band and the excited band."""
+    arrays = frf.as_arrays() if hasattr(frf, "as_arrays") else frf
+    f = np.asarray(arrays["frequency_hz"], dtype=float)
+    H = np.asarray(arrays["H"])
+    coherence = np.asarray(arrays["coherence"])
+    se = np.asarray(arrays["standard_error"])
+    keep = np.all(np.isfinite(H), axis=(1, 2)) & (np.min(coherence, axis=1) >= MIN_COHERENCE) & (f > 0)
+    keep &= np.all(np.isfinite(se), axis=(1, 2))
+    if band is None:            # near the lightly damped suspension modes a block's leakage biases H1: above them
+        highest = float(np.max(normal_modes(design_rig.machine).frequencies_hz))
+        band = (MODE_MARGIN * highest, np.inf)
+    keep &= (f >= band[0]) & (f <= band[1])
+    if excited is not None:
+        line = float(np.median(np.diff(f))) if f.size > 1 else 0.0
+        keep &= (f >= excited[0] + 2 * line) & (f <= excited[1] - 2 * line)
+    return f[keep], H[keep], se[keep]
+
+
+def calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, float] | None = None,
+              excited: tuple[float, float] | None = None, priors: dict | None = None, progress=None,
+              records=(), phasors=(), holds=None, fit_path: bool = True, max_iterations: int = 60,
+              warm_start=None) -> Calibration:
+    """Fit ``design_rig`` (a :class:`~microvib.machine.rig.VirtualRig`: the design, its path and its chain as declared)
+    to what the machine measured.
+
+    Parameters
+    ----------
+    design_rig : VirtualRig
+        The design machine, path and chain; noise, seed and latency are kept as they are.
+    frf : FrequencyResponse or dict, optional
+        ``frequency_hz``, ``H``, ``coherence``, ``standard_error`` (:func:`~microvib.loop.identification.estimate_frf`).
+    sample_rate : float
+        The drive's and measurement's sample rate [Hz].
+    band : (float, float), optional
+        Lines of ``frf`` fitted [Hz]; when omitted, every line above :data:`MODE_MARGIN` times the design's
+        highest suspension mode. Only lines with coherence at least :data:`MIN_COHERENCE` are fitted.
+    excited : (float, float), optional
+        The band the excitation covered [Hz]: lines outside it, or within two lines of its edges (where the
+        estimator's windowed blocks leak across the edge and bias H1 by up to 100 %), are left out.
+    priors : dict, optional
+        Prior spreads by tolerance key (:data:`DEFAULT_PRIORS`).
+    progress : callable, optional
+        ``progress(evaluations)`` now and then.
+    records : sequence of LowBandRecord
+        Played records' low bands (:func:`~microvib.loop.records.low_band_record`).
+    phasors : sequence of TonePhasors
+        Tone plays (:func:`~microvib.loop.records.tone_phasors`).
+    holds : sequence of str, optional
+        The holds to try (:data:`~microvib.machine.drive_path.HOLDS`); the design's own when ``fit_path`` is False.
+    fit_path : bool
+        Fit the delay (from a coarse search) and choose the hold; False keeps the design's path.
+    max_iterations : int
+        Function evaluations of the final fit, at most (the Jacobian's are not counted).
+    warm_start : Calibration, optional
+        An earlier fit of the same design to start from (its path, resonances and parameters).
+    """
+    if frf is None and not records and not phasors:
+        raise MicrovibError("nothing to calibrate to: give an identified response or played records")
+    if frf is not None:
+        f, H, se = _selected_lines(design_rig, frf, band, excited)
+        if f.size < 3 and not records and not phasors:
+            raise MicrovibError("the identified response has fewer than 3 coherent lines in the band: identify "
+                                "over a longer, stronger excitation")
+    else:
+        f, H, se = np.zeros(0), np.zeros((0, 6, 6), complex), np.zeros((0, 6, 6))
+    row = np.abs(H).max(axis=2, keepdims=True) if f.size else np.zeros((0, 6, 1))
+    weight = 1.0 / np.sqrt(se**2 + (MODEL_FLOOR * row) ** 2)
+    records, phasors = list(records), list(phasors)
+    floors = [np.sqrt(rec.sigma**2 + (RECORD_FLOOR * np.sqrt(np.mean(rec.measured**2, axis=0))) ** 2)
+              for rec in records]
+    records = [dataclasses.replace(rec, sigma=s) for rec, s in zip(records, floors)]
+    calls = [0]
+
+    def data_residual(shape, z, with_records=True):
+        calls[0] += 1
+        if progress is not None and calls[0] % 20 == 0:
+            progress(calls[0])
+        try:
+            rig = shape.rig(z)
+            parts = []
+            if f.size:
+                r = ((rig.response(f, sample_rate) - H) * weight).ravel()
+                parts += [r.real, r.imag]
+            if with_records or not f.size:
+                parts += [rec.residual(rig) for rec in records] + [ph.residual(rig) for ph in phasors]
+            out = np.concatenate(parts)
+        except ModelError:      # a trial step outside what is a machine: a large residual, not a crash
+            return None
+        return out if np.all(np.isfinite(out)) else None
+
+    n_records = sum(rec.measured.size for rec in records) + sum(2 * ph.measured.size for ph in phasors)
+    n_frf = 2 * H.size
+
+    def size(with_records):
+        return n_frf + (n_records if with_records or not f.size else 0)
+
+    def fit(shape, z0, iterations, with_records=True):
+        n = size(with_records)
+
+        def residual(z):
+            data = data_residual(shape, z, with_records)
+            if data is None:
+                data = np.full(n, 1e6)
+            return np.concatenate([data, z[shape.prior]])
+        z0 = np.clip(z0, shape.lower + 0.05, shape.upper - 0.05)   # inside: trf's steps at a bound shrink to nothing
+        return least_squares(residual, z0, bounds=(shape.lower, shape.upper), x_scale=1.0, diff_step=1e-4,
+                             xtol=1e-10, ftol=1e-10, max_nfev=iterations)
+
+    def chi_square(shape, z, with_records=True):
+        data = data_residual(shape, z, with_records)
+        return np.inf if data is None else float(np.sum(data**2)) / max(size(with_records) - z.size, 1)
+
+    priors = priors or {}
+    design_path = design_rig.path
+    if warm_start is not None:
+        holds = [warm_start.path.hold] if holds is None else holds
+    elif holds is None:
+        holds = list(HOLDS) if fit_path else [design_path.hold]
+    mount = None
+    if warm_start is not None and warm_start._shape is not None and warm_start._shape.mount \
+            and design_rig.mount_frequency is None:
+        mount = (warm_start.rig.mount_frequency, warm_start.rig.mount_damping_ratio)
+
+    def shape_for(hold, mount=None, delay=None):
+        if delay is None:
+            delay = design_path.delay
+            if warm_start is not None:
+                delay = warm_start.path.delay
+            elif fit_path and f.size:
+                plain = dataclasses.replace(design_rig, path=DrivePath(hold, 0.0)).response(f, sample_rate)
+                delay = coarse_delay(f, H, plain, weight)
+        return Parametrisation(design_rig, priors, hold=hold, delay=delay, sample_rate=sample_rate, mount=mount)
+
+    def start_of(shape, previous=None, z=None):
+        """``shape``'s start: its own, with the values of an earlier fit (``previous`` at ``z``, or the warm
+        start) where they name the same parameters."""
+        z0 = shape.start.copy()
+        if previous is None and warm_start is not None and warm_start._z is not None:
+            previous, z = warm_start._shape, warm_start._z
+        if previous is not None:
+            values = dict(zip((p.name for p in previous.parameters), previous.values(z)))
+            for k, p in enumerate(shape.parameters):
+                if p.name in values:
+                    z0[k] = (values[p.name] - shape.p0[k]) / shape.sigma[k]
+        return z0
+
+    # 1. the hold: each tried with a short fit to the identified response (the records say little of it)
+    quick = bool(f.size) and (len(holds) > 1 or bool(records) or bool(phasors))
+    tried = {}
+    for hold in holds:
+        shape = shape_for(hold, mount)
+        if quick:
+            solution = fit(shape, start_of(shape), 12, with_records=False)
+            tried[hold] = (chi_square(shape, solution.x, False), shape, solution)
+        else:
+            tried[hold] = (None, shape, None)
+    hold = min(tried, key=lambda h: tried[h][0] if tried[h][0] is not None else 0.0)
+    if design_path.hold in tried and tried[design_path.hold][0] is not None \
+            and tried[design_path.hold][0] <= HOLD_MARGIN * tried[hold][0]:
+        hold = design_path.hold             # the design's own hold, unless another fits clearly better
+    _, shape, solution = tried[hold]
+    z0 = start_of(shape) if solution is None else solution.x
+    findings = []
+    # 2. a structure the model lacks: a resonance becomes a mount resonance where it explains the data
+    if f.size and solution is not None and not shape.mount:
+        structure = residual_structure(f, H, shape.rig(solution.x).response(f, sample_rate), weight)
+        if structure["resonance"] is not None:
+            trial_shape = shape_for(hold, structure["resonance"], delay=float(shape.values(solution.x)[-1]))
+            trial = fit(trial_shape, start_of(trial_shape, shape, solution.x), 12, with_records=False)
+            if chi_square(trial_shape, trial.x, False) < 0.7 * chi_square(shape, solution.x, False):
+                fm = trial_shape.values(trial.x)[-3]
+                findings.append(structure["messages"][0] + f"; fitted as a mount resonance at {fm:.4g} Hz")
+                shape, z0 = trial_shape, trial.x
+    # 3. the whole fit, records and phasors included: from the short fits' path and chain, and where there are
+    # records from the design's mechanics (above the modes a resonance of the chain can mimic a stiffness, which
+    # the short fit's mechanics then carry; the records' modes pin it)
+    starts = [np.asarray(z0, dtype=float)]
+    if (records or phasors) and warm_start is None:
+        from_design = starts[0].copy()
+        from_design[:shape.mechanical] = shape.start[:shape.mechanical]
+        starts.insert(0, from_design)
+    solution = fit(shape, starts[0], max_iterations)
+    for other in starts[1:]:           # a fit that explains the data badly: the other start, the better kept
+        if chi_square(shape, solution.x) <= 0.5 * MAX_REDUCED_CHI_SQUARE:
+            break
+        again = fit(shape, other, max_iterations)
+        if chi_square(shape, again.x) < chi_square(shape, solution.x):
+            solution = again
+    if f.size:
+        structure = residual_structure(f, H, shape.rig(solution.x).response(f, sample_rate), weight)
+        findings += [m for m in structure["messages"] if not (findings and "resonance" in m)]
+    n_data = size(True)
+    z = solution.x
+    J = solution.jac
+    data = data_residual(shape, z)
+    reduced = float(np.sum(data**2)) / max(n_data - z.size, 1)
+    information = J.T @ J
+    covariance = np.linalg.pinv(information) * max(1.0, reduced)
+    uncertainty = shape.sigma * np.sqrt(np.clip(np.diag(covariance), 0, None))
+    J_data = J[:n_data]
+    eigenvalues, vectors = np.linalg.eigh(J_data.T @ J_data)
+    names = [p.name for p in shape.parameters]
+    weak = []
+    for value, vector in zip(eigenvalues, vectors.T):
+        if value >= 1.0:
+            break
+        order = np.argsort(-np.abs(vector))[:4]
+        weak.append((float(value), [(names[k], float(vector[k])) for k in order if abs(vector[k]) > 0.2]))
+    fitted_rig = shape.rig(z)
+    suspect = [names[k] for k in range(z.size) if shape.prior[k] and abs(z[k]) >= SUSPECT_SIGMA]
+    on_bound = [names[k] for k in range(z.size) if shape.prior[k]
+                and (z[k] <= shape.lower[k] + 1e-3 or z[k] >= shape.upper[k] - 1e-3)
+                and not (names[k] == "legs.damping" and z[k] <= shape.lower[k] + 1e-3)]
+    reasons = []
+    if reduced > MAX_REDUCED_CHI_SQUARE:
+        reasons.append(f"the reduced chi-square is {reduced:.3g}, far above 1: the model does not explain the data "
+                       "(a structure it lacks: see above)")
+    if on_bound:
+        reasons.append(f"{len(on_bound)} parameters ended on their bound of {BOUND:g} prior spreads ("
+                       + ", ".join(on_bound[:6]) + (" ..." if len(on_bound) > 6 else "") + "): the fit bends the "
+                       "mechanics to absorb something else, or the tolerances are too tight")
+
+    def misfit(rig) -> float:
+        if not f.size:
+            return 0.0
+        return float(100 * np.sqrt(np.mean(np.abs(rig.response(f, sample_rate) - H) ** 2) / np.mean(np.abs(H) ** 2)))
+
+    hold_chi = {h: float(v[0]) for h, v in tried.items() if v[0] is not None}      # short fits, FRF alone
+    if hold_chi:
+        hold_chi[hold] = float(chi_square(shape, z, False)) if f.size else reduced   # the chosen, to the end
+    return Calibration(fitted_rig, shape.parameters, shape.values(z), uncertainty, misfit(design_rig),
+                       misfit(fitted_rig), reduced, weak, int(f.size),
+                       (float(f[0]), float(f[-1])) if f.size else (0.0, 0.0), calls[0], hold_chi, findings,
+                       suspect, on_bound, not reasons, reasons,
+                       sum(rec.measured.shape[0] for rec in records), shape, z, covariance)

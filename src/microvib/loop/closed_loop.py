@@ -1,0 +1,522 @@
+"""The loop on a machine: excite, identify, calibrate, plan, play, iterate, as a library object.
+
+:class:`ClosedLoop` drives a :class:`~microvib.machine.rig.Player` (the virtual rig,
+the engine, your acquisition) towards a target and keeps what it measured.
+Each step is a method with a typed result, so a notebook can run them one by
+one; :meth:`ClosedLoop.run` runs them all:
+
+1. :meth:`~ClosedLoop.excite`: six uncorrelated band-limited random drives,
+   ramped, within the limits, from :attr:`LoopSettings.excitation_band`'s
+   low edge (2 Hz: below the suspension modes) up;
+2. :meth:`~ClosedLoop.identify`: the 6x6 response (H1) of that play;
+3. :meth:`~ClosedLoop.calibrate`: the design fitted to the response above the
+   modes and, in time, to the play's own low band (the modes; from rest, no
+   leakage: :mod:`microvib.loop.records`), the drive path's hold and delay
+   included (:mod:`microvib.loop.calibration`). A fit that is not credible is not
+   planned on (unless :attr:`LoopSettings.accept_calibration`): the loop says
+   why and goes on with the design and, for its steps, the identified
+   response where it has one;
+4. :meth:`~ClosedLoop.plan`: the exact plan on the model for the wrench its
+   chain shows as the target, the path compensated;
+5. :meth:`~ClosedLoop.play` and :meth:`~ClosedLoop.step`: each step corrects
+   the best drive so far (``d + B b(f) H^+ (r - y)``, tone by tone or line by
+   line), with less gain ``b(f)`` where the response is uncertain
+   (:func:`~microvib.loop.iteration.safe_gains` of the posterior's spread and of
+   the model's disagreement with the identified response) and half the gain
+   from then on at lines whose error grew. A play that comes out worse than
+   the best is stepped back (half the step, replayed) up to
+   :attr:`LoopSettings.step_backs` times. A play whose error fell by less
+   than :data:`REFIT_RATIO` adds itself to the calibration's data (a tone
+   play's phasors, a series' low band), which is fitted again from where it
+   was.
+
+The design's own plan is played too when the first plan's play comes out
+worse than the design's would have (predicted from that play and the
+model's response to the difference of the two drives), or the calibration
+is not trusted: the result is never worse than it. The loop stops at the
+tolerance, after :attr:`LoopSettings.iterations` plays, at the noise floor,
+or when stepping back no longer helps; the best play is the result.
+
+What the loop assumes of the hardware: that a drive's samples reach the legs
+through a hold or a smooth reconstruction, a delay and gains that it fits,
+that the machine is linear about its nominal pose to the order of the
+motion, and that the chain is the one declared (a resonance it lacks is
+found and fitted as a mount resonance). What it finds by itself: the hold,
+the delay, the mechanics within the tolerances, the chain's sensitivities
+and resonances, and whether its own model can be trusted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..disturbance.spectrum import compare_series, compare_tones, content_band
+from ..disturbance.targets import ToneTable
+from ..errors import LimitError, MicrovibError
+from ..mechanics.modes import normal_modes
+from ..planning.limits import check_drive_limits
+from ..planning.request import ramped_over
+from .calibration import MODE_MARGIN, Calibration, calibrate
+from .identification import FrequencyResponse, estimate_frf, random_excitation
+from .iteration import (ramped_tones, safe_gains, series_correction, series_noise_floor_pct, stop_reason,
+                        tone_correction)
+from .records import low_band_record, tone_phasors
+from .results import Excitation, LoopResult, LoopSettings, Observer, Play, score
+from .steps import (NOISE_MARGIN, GainMemory, Iteration, _needed_duration, _series_errors, _tone_errors, _tone_noise,
+                    iterate_drive, plan_for, planned_correction)
+
+__all__ = ["ClosedLoop", "Excitation", "Iteration", "LoopResult", "LoopSettings", "NOISE_MARGIN", "Observer", "Play",
+           "iterate_drive", "planned_correction"]
+
+#: A play whose error fell by less than this ratio (from the best before it) joins the calibration's data.
+REFIT_RATIO = 0.3
+#: A series whose RMS error is within this factor of its noise's RMS is at its noise floor: the loop stops.
+SERIES_FLOOR_STOP = 1.25
+#: The low band of a record for the calibration ends at this many times MODE_MARGIN times the highest mode.
+LOW_BAND_FACTOR = 1.2
+
+
+class ClosedLoop:
+    """The loop of one target on one machine (the module docstring).
+
+    Parameters
+    ----------
+    design_rig : VirtualRig
+        The design as the loop models it: machine, drive path and declared chain
+        (:func:`microvib.files.model_file.model_rig`).
+    player : Player
+        ``play(time, drive) -> measured``.
+    target : ToneTable, SampledTarget or WheelModel
+        The wrench the measurement should show.
+    settings : LoopSettings
+    priors : dict, optional
+        The calibration's prior spreads by tolerance key.
+    progress : callable, optional
+        ``progress(message)`` at each step.
+    observer : object, optional
+        Told of each result as it arrives (methods of :class:`~microvib.loop.results.Observer`).
+    """
+
+    def __init__(self, design_rig, player, target, settings: LoopSettings = LoopSettings(), *, priors=None,
+                 progress=None, observer=None):
+        settings.check()
+        if isinstance(target, ToneTable):
+            top = float(np.max(target.frequencies))
+            if top >= 0.5 * settings.sample_rate:
+                raise MicrovibError(f"a tone at {top:g} Hz is at or above the Nyquist frequency of "
+                                    f"{settings.sample_rate:g} Hz")
+        self.design_rig = design_rig
+        self.player = player
+        self.target = target
+        self.settings = settings
+        self.priors = priors or {}
+        self.progress = progress or (lambda message: None)
+        self.observer = observer or Observer()
+        self.tones = isinstance(target, ToneTable)
+        self.highest_mode = float(np.max(normal_modes(design_rig.machine).frequencies_hz))
+
+    @property
+    def model(self):
+        return self.design_rig.machine
+
+    # --- identification -------------------------------------------------------------------------
+
+    def _excitation_level(self) -> np.ndarray:
+        """RMS per leg in the drive's unit: leg force [N]; with ``[actuators]`` the command [V] that gives that
+        force through the design's coils at the excitation band's geometric middle."""
+        s = self.settings
+        if self.model.actuators is None:
+            return np.full(6, s.excitation_level)
+        middle = float(np.sqrt(max(s.excitation_band[0], 1.0) * s.excitation_band[1]))
+        return s.excitation_level / np.abs(self.model.actuators.force_per_command([middle])[0])
+
+    def excite(self) -> Excitation:
+        """Play the identification drive."""
+        s = self.settings
+        self.progress(f"excite: {s.excitation_duration:g} s, {s.excitation_band[0]:g}-{s.excitation_band[1]:g} Hz, "
+                      f"{s.excitation_level:g} N rms of leg force per leg")
+        t, u = random_excitation(sample_rate=s.sample_rate, duration=s.excitation_duration, band=s.excitation_band,
+                                 level=self._excitation_level(), ramp=s.excitation_ramp, seed=0)
+        check_drive_limits(self.model, t, u)
+        self.observer.playing(0, "excitation", t, u)
+        self.progress("play the excitation")
+        y = self._measure(t, u, "the excitation")
+        excitation = Excitation(t, u, y)
+        self.observer.excitation(excitation)
+        return excitation
+
+    def _measure(self, time, drive, what: str) -> np.ndarray:
+        """The player's measurement of a drive, checked: (n, 6), finite."""
+        measured = np.asarray(self.player.play(time, drive), dtype=float)
+        if measured.shape != (np.size(time), 6):
+            raise MicrovibError(f"the player returned {measured.shape} for {what}, not ({np.size(time)}, 6)")
+        if not np.all(np.isfinite(measured)):
+            raise MicrovibError(f"the player's measurement of {what} is not finite everywhere")
+        return measured
+
+    def identify(self, excitation: Excitation) -> FrequencyResponse:
+        """H1 of the excitation's play over its steady part."""
+        s = self.settings
+        t = excitation.time
+        frf = estimate_frf(t, excitation.drive, excitation.measured, resolution=s.resolution,
+                           window=(t[0] + s.excitation_ramp, t[-1] - s.excitation_ramp))
+        self.observer.identified(frf)
+        return frf
+
+    def low_band(self, time, drive, measured):
+        """A record's low band for the calibration (up to :data:`LOW_BAND_FACTOR` MODE_MARGIN times the highest
+        mode), or None where the record is too short or too noisy to say anything there."""
+        cutoff = LOW_BAND_FACTOR * MODE_MARGIN * self.highest_mode
+        record = low_band_record(time, drive, measured, cutoff_hz=cutoff)
+        if not np.all(np.isfinite(record.sigma)) or record.drive.shape[0] < 50:
+            return None
+        return record
+
+    def calibrate(self, frf, excitation: Excitation | None = None, *, records=(), phasors=(), warm_start=None
+                  ) -> Calibration:
+        """Fit the design to the identified response and the records (the excitation's low band by default)."""
+        records = list(records)
+        if excitation is not None:
+            record = self.low_band(excitation.time, excitation.drive, excitation.measured)
+            if record is not None:
+                records.insert(0, record)
+        return calibrate(self.design_rig, frf, sample_rate=self.settings.sample_rate,
+                         excited=tuple(self.settings.excitation_band), priors=self.priors, records=records,
+                         phasors=phasors, warm_start=warm_start, max_iterations=60 if warm_start is None else 25)
+
+    # --- planning and playing --------------------------------------------------------------------
+
+    def target_duration(self) -> float:
+        if self.tones:
+            return self.settings.duration
+        if hasattr(self.target, "speed"):      # a wheel: its run-up, or the drive's duration at constant speed
+            return float(self.target.speed.duration) or self.settings.duration
+        return float(np.ptp(self.target.time))
+
+    def plan(self, rig, duration: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(time, drive)``: the exact plan on ``rig``'s machine for the wrench that its chain shows as the
+        target, the drive path's hold and delay compensated (:func:`~microvib.loop.steps.plan_for`)."""
+        s = self.settings
+        return plan_for(rig, self.target, sample_rate=s.sample_rate,
+                        duration=self.target_duration() if duration is None else duration, ramp=s.ramp)
+
+    def play(self, time, drive, *, index: int, kind: str, note: str = "") -> Play:
+        """Play a drive for the target and compare what it gave with the target."""
+        s = self.settings
+        check_drive_limits(self.model, time, drive)
+        self.observer.playing(index, kind, time, drive)
+        self.progress(f"play {index} ({kind})")
+        measured = self._measure(time, drive, f"play {index}")
+        if self.tones:
+            comparison = compare_tones(self.target, time, measured, ramp=s.ramp)
+            errors = _tone_errors(comparison)
+            _, sigma = _tone_noise(self.target, time, measured, s.ramp)
+            play = Play(index, kind, time, drive, measured, comparison, errors, errors["max_vector_error_pct"],
+                        sigma, note=note)
+            self.progress(f"  amplitude {errors['max_difference_pct']:.3g} %, phase {errors['max_phase_error_deg']:.3g}"
+                          f" deg, vector {errors['max_vector_error_pct']:.3g} % (largest over tones and channels; "
+                          f"noise {sigma:.2g} % on the weakest tone)")
+        else:
+            reference = ramped_over(self.target, time, s.ramp)
+            band = self.series_band(reference)
+            comparison = compare_series(time, reference, measured, band=band, ramp=s.ramp)
+            errors = _series_errors(comparison)
+            floor = series_noise_floor_pct(reference, measured, s.sample_rate, band, drive=drive)
+            play = Play(index, kind, time, drive, measured, comparison, errors, errors["rms_error_pct"], floor,
+                        reference, note)
+            self.progress(f"  RMS error {play.error:.3g} %, TRAC {errors['trac_min']:.6f} (worst channel; the noise "
+                          f"alone {floor:.2g} %)")
+        play.errors["noise_floor_pct"] = play.noise_floor_pct
+        self.observer.played(play)
+        return play
+
+    def series_band(self, reference) -> tuple[float, float]:
+        """Where a series is corrected and measured: the target's content, within the identified band."""
+        s = self.settings
+        try:
+            return content_band(reference, s.sample_rate,
+                                within=(min(s.excitation_band[0], 1.0), min(s.excitation_band[1], 0.45 * s.sample_rate)))
+        except ValueError as exc:
+            raise MicrovibError(f"{exc}, the identified band") from None
+
+    def done(self, play: Play) -> bool:
+        s = self.settings
+        if self.tones:
+            return play.errors["max_difference_pct"] <= s.tolerance_pct and \
+                play.errors["max_phase_error_deg"] <= s.tolerance_deg
+        return play.error <= s.tolerance_pct
+
+    # --- the step ----------------------------------------------------------------------------------
+
+    def uncertainty_at(self, frequencies, calibration: Calibration | None, frf: FrequencyResponse | None):
+        """The relative uncertainty of the step's response at ``frequencies`` (f,).
+
+        With a calibration: its posterior spread and, where the identified response has the line, how far the
+        model is from it beyond three of its standard errors. Without one (the step then uses the identified
+        response): three of the identified response's relative standard errors inside its band, 1 (half the
+        gain) outside it, where only the design answers, and no step at all below MODE_MARGIN times the highest
+        suspension mode, where the response's blocks smear the modes.
+        """
+        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        fs = self.settings.sample_rate
+        lines = np.all(np.isfinite(frf.H), axis=(1, 2)) & (frf.frequency_hz > 0) if frf is not None else None
+        if calibration is None:
+            e = np.ones(f.size)
+            if frf is not None and np.count_nonzero(lines) > 2:
+                fl = frf.frequency_hz[lines]
+                norm = np.linalg.norm(frf.H[lines], ord=2, axis=(1, 2))
+                noise = np.linalg.norm(np.nan_to_num(frf.standard_error[lines]), ord=2, axis=(1, 2))
+                inside = (f >= fl[0]) & (f <= fl[-1])
+                e[inside] = np.interp(f[inside], fl, 3 * noise / norm)
+            # near the suspension modes the identified response's blocks smear them: no step there
+            e[f < MODE_MARGIN * self.highest_mode] = np.sqrt(2.0)
+            return e
+        e = calibration.response_spread(f, fs)
+        if frf is not None and np.count_nonzero(lines) > 2:
+            fl = frf.frequency_hz[lines]
+            H = calibration.rig.response(fl, fs)
+            norm = np.linalg.norm(H, ord=2, axis=(1, 2))
+            gap = np.linalg.norm(frf.H[lines] - H, ord=2, axis=(1, 2))
+            noise = np.linalg.norm(np.nan_to_num(frf.standard_error[lines]), ord=2, axis=(1, 2))
+            excess = np.maximum(gap - 3 * noise, 0.0) / norm
+            inside = (f >= fl[0]) & (f <= fl[-1])
+            e[inside] = np.maximum(e[inside], np.interp(f[inside], fl, excess))
+        return e
+
+    def step_response(self, calibration: Calibration | None, trusted: bool, frf):
+        """``response_at(f) -> (f, 6, 6)`` for the step: the calibrated model's, or where it is not trusted
+        the identified response inside its band and the design's outside."""
+        fs = self.settings.sample_rate
+        if trusted and calibration is not None:
+            return lambda f: calibration.rig.response(f, fs)
+        lines = np.all(np.isfinite(frf.H), axis=(1, 2)) & (frf.frequency_hz > 0)
+        fl, Hl = frf.frequency_hz[lines], frf.H[lines]
+
+        def response_at(f):
+            f = np.atleast_1d(np.asarray(f, dtype=float))
+            out = self.design_rig.response(f, fs)
+            inside = (f >= fl[0]) & (f <= fl[-1])
+            if np.any(inside) and fl.size > 1:
+                flat = Hl.reshape(fl.size, -1)
+                interp = np.stack([np.interp(f[inside], fl, flat[:, j].real)
+                                   + 1j * np.interp(f[inside], fl, flat[:, j].imag) for j in range(36)], axis=1)
+                out[inside] = interp.reshape(-1, 6, 6)
+            return out
+        return response_at
+
+    # --- the whole loop ------------------------------------------------------------------------------
+
+    def run(self) -> LoopResult:
+        """Excite, identify, calibrate, plan, play and iterate until a stop (the module docstring)."""
+        s = self.settings
+        excitation = self.excite()
+        frf = self.identify(excitation)
+        self.progress("calibrate the design to the identified response and the excitation's low band")
+        cal = self.calibrate(frf, excitation)
+        trusted = cal.credible or s.accept_calibration
+        self.progress(f"  misfit {cal.misfit_design_pct:.3g} % (design) -> {cal.misfit_pct:.3g} % (calibrated); "
+                      + cal.verdict().replace("\n", "; "))
+        if not cal.credible:
+            self.progress("  " + ("planning on it all the same (accept_calibration)" if trusted else
+                                  "not planning on it: the design's plan, and the identified response for the steps"))
+        self.observer.calibrated(cal, trusted)
+        result = LoopResult(excitation, frf, cal, trusted)
+        self._iterate(result, frf)
+        best = result.best
+        if best is not None:
+            self.progress(f"{result.stopped}; the best play is play {best.index} ({best.kind}), "
+                          f"{best.error:.4g} %")
+        return result
+
+    def _candidate(self, plan_rig, duration, corrections=None, drive=None, *, kind: str, note: str):
+        """A drive to play: for tones the plan on ``plan_rig`` at ``duration`` plus the tone ``corrections``
+        (phasors, which do not depend on the length); for series the given ``drive`` (the plan's when None)."""
+        if self.tones and corrections is None:
+            corrections = np.zeros((self.target.frequencies.size, 6), dtype=complex)
+        key = (id(plan_rig), round(duration, 9))
+        if key not in self._plans:
+            self._plans[key] = self.plan(plan_rig, duration)
+        time, planned = self._plans[key]
+        if drive is None:
+            drive = planned
+            if corrections is not None and np.any(corrections != 0):
+                drive = planned + ramped_tones(self.target.frequencies, corrections, time, self.settings.ramp)
+        return {"time": time, "drive": drive, "kind": kind, "note": note, "rig": plan_rig, "duration": duration,
+                "corrections": corrections}
+
+    def _iterate(self, result: LoopResult, frf) -> None:
+        s = self.settings
+        cal, trusted = result.calibration, result.trusted
+        plays = result.plays
+        response_at = self.step_response(cal, trusted, frf)
+        memory = GainMemory(self.tones)             # halves the gain where the error grew
+        data = {"phasors": [], "records": []}
+        self._plans = {}
+
+        def uncertainty(f):
+            return self.uncertainty_at(f, result.calibration if trusted else None, frf)
+
+        duration = self.target_duration()
+        try:
+            pending = self._candidate(cal.rig if trusted else self.design_rig, duration,
+                                      kind="plan" if trusted else "design plan",
+                                      note="the calibrated model's exact plan" if trusted else "the design's exact plan")
+        except LimitError as exc:
+            result.stopped = f"the plan would exceed a limit ({exc}); nothing played"
+            return
+        design_played = not trusted
+        base, base_candidate = None, None           # the best play, which each step corrects, and its making
+        last_step = None                            # (origin play, its candidate, the step's phasors or change)
+        backs = 0
+        for k in range(1, s.iterations + 1):
+            try:
+                play = self.play(pending["time"], pending["drive"], index=k, kind=pending["kind"], note=pending["note"])
+            except LimitError as exc:
+                result.stopped = f"the next drive would exceed a limit ({exc}); stopped before playing it"
+                return
+            plays.append(play)
+            if self.done(play):
+                result.stopped = f"the tolerance is met after {k} plays"
+                return
+            if not self.tones and play.error <= SERIES_FLOOR_STOP * play.noise_floor_pct:
+                result.stopped = (f"the error is the measurement's noise after {k} plays: {play.error:.4g} %, the "
+                                  f"noise alone {play.noise_floor_pct:.2g} % (RMS in the band); a correction "
+                                  "would only add the noise to the drive")
+                return
+            if k == s.iterations:
+                result.stopped = f"{k} plays done without meeting the tolerance"
+                return
+            if base is not None and score(play) >= score(base):
+                memory.grew(base, play)
+                reason = stop_reason(play.error, base.error, max(play.noise_floor_pct, base.noise_floor_pct))
+                if reason is not None and reason[0] == "floor":
+                    result.stopped = reason[1]
+                    return
+                if play.kind != "design plan":
+                    if backs >= s.step_backs or last_step is None:
+                        result.stopped = (f"the loop diverges: the error grew from {base.error:.4g} % to "
+                                          f"{play.error:.4g} % and {backs} smaller steps did not help; the best "
+                                          f"is play {base.index}")
+                        return
+                    backs += 1
+                    origin, made, change = last_step
+                    change = 0.5 * change
+                    last_step = (origin, made, change)
+                    note = f"half the last step from play {origin.index}"
+                    if self.tones:
+                        pending = self._candidate(made["rig"], made["duration"], made["corrections"] + change,
+                                                  kind="step back", note=note)
+                    else:
+                        pending = self._candidate(made["rig"], made["duration"], drive=origin.drive + change,
+                                                  kind="step back", note=note)
+                    continue
+                play, made = base, base_candidate   # the design's plan did worse: step from the best
+            else:
+                previous = base
+                base, base_candidate, backs, made = play, pending, 0, pending
+                if not design_played and k == 1:      # the design's own plan, when it would have done better
+                    design_played = True
+                    if self._design_would_be_better(play, response_at):
+                        pending = self._candidate(self.design_rig, pending["duration"], kind="design plan",
+                                                  note="the design's exact plan, predicted to do better")
+                        continue
+                if (s.refit and trusted and previous is not None and play.error > REFIT_RATIO * previous.error
+                        and play.error > 4 * play.noise_floor_pct):
+                    response_at = self.step_response(self._refit(result, play, data), True, frf)
+            pending, change = self._next_step(play, made, response_at, uncertainty, memory,
+                                              result.calibration.rig if trusted else None)
+            last_step = (play, made, change)
+
+    def _design_would_be_better(self, play: Play, response_at) -> bool:
+        """Whether the design's own plan would have given a smaller error than ``play`` (the model's plan):
+        the play's measurement plus the response to the difference of the two drives."""
+        s = self.settings
+        try:
+            t, d_design = self.plan(self.design_rig, float(play.time[-1] - play.time[0]))
+        except LimitError:
+            return False
+        if d_design.shape != play.drive.shape:
+            return False
+        delta = d_design - play.drive
+        if self.tones:
+            window = (play.time[0] + s.ramp, play.time[-1] - s.ramp)
+            from ..disturbance.spectrum import extract_tones
+            D = extract_tones(play.time, delta, self.target.frequencies, window)
+            predicted_y = play.comparison.achieved + np.einsum("kij,kj->ki", response_at(self.target.frequencies), D)
+            r = play.comparison.target
+            with np.errstate(divide="ignore", invalid="ignore"):
+                err = np.where(np.abs(r) > 0, 100 * np.abs(predicted_y - r) / np.abs(r), np.nan)
+            predicted = float(np.nanmax(err))
+        else:
+            n = play.time.size
+            f = np.fft.rfftfreq(n, 1.0 / s.sample_rate)
+            band = self.series_band(play.reference)
+            lines = (f >= band[0]) & (f <= band[1]) & (f > 0)
+            change = np.zeros((f.size, 6), complex)
+            change[lines] = np.einsum("fij,fj->fi", response_at(f[lines]), np.fft.rfft(delta, axis=0)[lines])
+            predicted_y = play.measured + np.fft.irfft(change, n=n, axis=0)
+            predicted = float(np.nanmax(compare_series(play.time, play.reference, predicted_y, band=band,
+                                                       ramp=s.ramp).rms_error_pct))
+        self.progress(f"  the design's plan would give about {predicted:.3g} % (predicted from this play)")
+        return predicted < play.error
+
+    def _next_step(self, play: Play, made: dict, response_at, uncertainty, memory, trusted_rig=None):
+        """The next candidate from ``play`` (made as ``made``), and the step's phasors (tones) or drive change.
+
+        A series is corrected by the exact plan of its error on ``trusted_rig`` (the calibrated model) where
+        there is one, else line by line with ``response_at``."""
+        s = self.settings
+        if self.tones:
+            f = self.target.frequencies
+            shares = safe_gains(uncertainty(f)) * memory.shares(f)
+            step = tone_correction(self.target, play.time, play.drive, play.measured, response_at(f), ramp=s.ramp,
+                                   gain=s.gain, tone_gains=shares, shrink=True)
+            total = made["corrections"] + step.step_phasors
+            duration = made["duration"]
+            longer = _needed_duration(play.time, play.noise_floor_pct, s)
+            note = f"corrected from play {play.index}"
+            if longer:
+                # the noise, not the drive, would hold the error up: the plan at the new length, with the
+                # corrections so far (tone phasors, independent of the length)
+                self.progress(f"  the noise ({play.noise_floor_pct:.2g} % one sigma) would hide {s.tolerance_pct:g} "
+                              f"%: the next drives last {longer:g} s")
+                duration, note = longer, note + f", on a {longer:g} s drive"
+            return self._candidate(made["rig"], duration, total, kind="step", note=note), step.step_phasors
+        band = self.series_band(play.reference)
+
+        def line_gains(lines):
+            return safe_gains(uncertainty(lines)) * memory.shares(lines)
+        if trusted_rig is not None:
+            change = planned_correction(trusted_rig, play.time, play.drive, play.measured, play.reference, band=band,
+                                        ramp=s.ramp, line_gains=line_gains)
+            drive = play.drive + s.gain * change
+        else:
+            step = series_correction(play.time, play.drive, play.measured, play.reference, response_at, band=band,
+                                     gain=s.gain, line_gains=line_gains)
+            drive = step.drive
+        candidate = self._candidate(made["rig"], made["duration"], drive=drive, kind="step",
+                                    note=f"corrected from play {play.index}")
+        return candidate, drive - play.drive
+
+    def _refit(self, result: LoopResult, play: Play, data: dict) -> Calibration:
+        """The calibration fitted again from where it was, with ``play`` among its data."""
+        s = self.settings
+        if self.tones:
+            window = (play.time[0] + s.ramp, play.time[-1] - s.ramp)
+            data["phasors"].append(tone_phasors(play.time, play.drive, play.measured, self.target.frequencies,
+                                                window))
+        else:
+            record = self.low_band(play.time, play.drive, play.measured)
+            if record is not None:
+                data["records"].append(record)
+        self.progress(f"  the step gained little: calibrate again with play {play.index} among the data")
+        cal = self.calibrate(result.frf, result.excitation, records=data["records"], phasors=data["phasors"],
+                             warm_start=result.calibration)
+        result.calibrations += 1
+        if cal.credible or s.accept_calibration:
+            result.calibration = cal
+            self.progress("  " + cal.verdict().replace("\n", "; "))
+            self.observer.calibrated(cal, True)
+        else:
+            self.progress("  the refit is not credible; the loop keeps the calibration it had")
+        return result.calibration

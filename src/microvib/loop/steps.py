@@ -1,0 +1,245 @@
+"""The loop's steps from a play: the exact plan of a series' error, the noise taken out, the tone drives'
+length, and one correction from files (``microvib iterate``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..disturbance.spectrum import compare_series, content_band
+from ..disturbance.targets import SampledTarget, ToneTable
+from ..errors import MicrovibError
+from ..planning import plan_exact
+from ..planning.commands import commands_for_plan, force_commands
+from ..planning.request import ramped_over
+from .iteration import SHRINK, series_correction, stop_reason, through_inverse, tone_correction
+
+#: Tone drives are made long enough for the noise on the weakest tone, one sigma, to be this many times
+#: below the tolerance: the error of a corrected drive is its own play's noise and the noise the correction
+#: took in from the play before (sqrt(2) sigma per entry), the largest of some tens of entries about 3 of those.
+NOISE_MARGIN = 5.0
+
+def _tone_errors(c) -> dict:
+    s = c.summary()
+    return {"max_difference_pct": s["max_difference_pct"], "max_phase_error_deg": s["max_phase_error_deg"],
+            "max_vector_error_pct": s["max_vector_error_pct"], "max_leakage_pct": s["max_leakage_pct"]}
+
+
+def _series_errors(c) -> dict:
+    return {"rms_error_pct": float(np.nanmax(c.rms_error_pct)), "rms_error_pct_per_channel": c.rms_error_pct.tolist(),
+            "trac_min": float(np.nanmin(c.trac)), "trac_per_channel": c.trac.tolist()}
+
+
+def plan_for(rig, target, *, sample_rate: float, duration: float, ramp: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(time, drive)``: the exact plan on ``rig``'s machine for the wrench that its chain shows as ``target``,
+    the drive path's hold and delay compensated; amplifier commands for a machine with ``[actuators]``."""
+    from ..planning import PlanRequest
+    time = PlanRequest(sample_rate, duration, ramp).time_grid()
+    true_target = through_inverse(target, time, lambda f: rig.measuring_response(f, sample_rate))
+    plan = plan_exact(rig.machine, true_target, sample_rate=sample_rate, duration=duration, ramp=ramp)
+    if rig.machine.actuators is not None:     # the commands that give the planned forces, the path
+        commands, _, _ = commands_for_plan(rig.machine, plan.trajectory)         # compensated on them
+        return plan.time, rig.path.compensate(commands, sample_rate)
+    return plan.time, force_commands(rig.machine, rig.path.compensate(plan.leg_forces, sample_rate))
+
+
+def planned_correction(rig, time, drive, measured, reference, *, band, ramp: float, line_gains=None) -> np.ndarray:
+    """The drive change (n, 6) that makes ``rig`` give a played record's error ``reference - measured``: the
+    error in ``band`` (each line by its share of the gain, ``line_gains(f)``, and less its noise) planned
+    exactly on the model from rest, through its chain and drive path.
+
+    A line-by-line step, ``H^+(f) E(f)``, takes the record as periodic; near a suspension mode whose ringing
+    outlasts the record (1 % damping at 5 Hz rings for 3 s), it is not, and such a step grows the error there.
+    Planned in time, the step carries the mode's transient as the model has it.
+    """
+    time = np.asarray(time, dtype=float)
+    fs = 1.0 / (time[1] - time[0])
+    n = time.size
+    f = np.fft.rfftfreq(n, 1.0 / fs)
+    E = np.fft.rfft(np.asarray(reference, dtype=float) - np.asarray(measured, dtype=float), axis=0)
+    lines = (f >= band[0]) & (f <= band[1]) & (f > 0)
+    shares = np.zeros(f.size)
+    shares[lines] = 1.0 if line_gains is None else np.clip(line_gains(f[lines]), 0.0, 1.0)
+    error = np.fft.irfft(E * shares[:, None] * _wiener(E, time, drive, measured), n=n, axis=0)
+    true_error = through_inverse(SampledTarget(time, error), time, lambda fr: rig.measuring_response(fr, fs))
+    plan = plan_exact(rig.machine, true_error, sample_rate=fs, duration=float(time[-1] - time[0]), ramp=ramp)
+    if rig.machine.actuators is not None:
+        commands, _, _ = commands_for_plan(rig.machine, plan.trajectory)
+        return rig.path.compensate(commands, fs)
+    return force_commands(rig.machine, rig.path.compensate(plan.leg_forces, fs))
+
+
+def _wiener(E: np.ndarray, time, drive, measured) -> np.ndarray:
+    """Each line's and channel's share (f, 6) of an error spectrum ``E`` (a record's ``rfft``) that is clearly
+    not the measurement's noise: ``max(0, 1 - k N / |E|^2)``, ``N`` the white noise's expected ``|E|^2`` from
+    the quiet lines (:func:`~microvib.loop.records.quiet_noise_density`), ``k`` =
+    :data:`~microvib.loop.iteration.SHRINK`. A step that corrected the noise would add it to the drive, and the next
+    play would carry two plays' noise."""
+    from .records import quiet_noise_density
+    n = np.size(time)
+    sample_rate = 1.0 / float(time[1] - time[0])
+    density = quiet_noise_density(time, drive, measured)
+    if not np.all(np.isfinite(density)):
+        return np.ones(E.shape)
+    expected = n * sample_rate * density**2 / 2            # E|Y|^2 of white noise of one-sided density S
+    power = np.abs(E) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.clip(np.where(power > 0, 1.0 - SHRINK * expected[None, :] / power, 0.0), 0.0, 1.0)
+
+
+def _tone_noise(target: ToneTable, time, measured, ramp: float) -> tuple[np.ndarray, float]:
+    """Each channel's tone noise (one sigma) and the largest over the weakest tone's target, in %."""
+    from ..disturbance.spectrum import extract_tones
+    window = (time[0] + ramp, time[-1] - ramp)
+    _, sigma = extract_tones(time, measured, target.frequencies, window, return_noise=True)
+    r = np.abs(target.amplitudes)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        floor = np.where(r > 0, 100 * sigma[None, :] / r, np.nan)
+    finite = floor[np.isfinite(floor)]
+    return sigma, float(finite.max()) if finite.size else 0.0
+
+
+def _needed_duration(time, noise_pct: float, s) -> float | None:
+    """The tone drive's length [s] that brings the noise on the weakest tone to the tolerance over
+    :data:`NOISE_MARGIN`, or None when the drive is long enough already (or can be no longer).
+
+    A tone's fitted amplitude in white noise has a standard deviation of ``sigma sqrt(2 / n)``: it falls as the
+    square root of the steady window's length. Lengths are rounded up to 0.1 s and capped at ``max_duration``.
+    """
+    goal = min(s.tolerance_pct, 100 * np.radians(s.tolerance_deg)) / NOISE_MARGIN
+    if noise_pct <= goal:
+        return None
+    steady = float(time[-1] - time[0]) - 2 * s.ramp
+    needed = min(np.ceil(10 * (steady * (noise_pct / goal) ** 2 + 2 * s.ramp)) / 10, s.max_duration)
+    return float(needed) if needed > float(time[-1] - time[0]) + 1e-9 else None
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """One drive correction from files (``microvib iterate``): the new drive and what the step saw."""
+
+    drive: np.ndarray               #: (n, 6) the corrected drive
+    error_pct: float                #: the largest vector (tones) or RMS (series) error before the step [%]
+    noise_floor_pct: float          #: the measurement's noise on that scale [%]
+    record: dict                    #: what the step saw, for the new drive's sidecar
+    report: str                     #: one line for the user
+    note: str | None = None         #: a stall, said but not refused
+
+
+def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=None, band=None, gain: float = 1.0,
+                  rcond: float = 1e-3, previous_error: float | None = None) -> Iteration:
+    """The corrected drive ``d + B H^+ (r - y)`` of one played drive, as :meth:`ClosedLoop.step` corrects.
+
+    Tone targets are corrected tone by tone; a time series or a run-up by the exact plan of its error on
+    ``rig`` (:func:`planned_correction`), or, with an identified ``frf``, line by line. ``frf`` (a dict with
+    ``frequency_hz`` and ``H``) takes the place of ``rig``'s response where given.
+
+    Raises
+    ------
+    MicrovibError
+        When the error grew since ``previous_error`` (a step from a worse drive) beyond the noise.
+    """
+    from .iteration import frf_tone_response, series_noise_floor_pct
+    from ..disturbance.targets import CHANNELS
+    time = np.asarray(time, dtype=float)
+    fs = 1.0 / (time[1] - time[0])
+    if frf is not None:
+        lines = np.nonzero(np.all(np.isfinite(frf["H"]), axis=(1, 2)))[0]
+        frf = {k: np.asarray(frf[k])[lines] for k in ("frequency_hz", "H")}
+        if frf["frequency_hz"].size < 2:
+            raise MicrovibError("the identified response has fewer than two finite lines")
+
+        def response_at(f):
+            return frf_tone_response(frf, f)
+        known = (float(frf["frequency_hz"][0]), float(frf["frequency_hz"][-1]))
+    else:
+        def response_at(f):
+            return rig.response(f, fs)
+        known = (0.0, 0.45 * fs)
+    if isinstance(target, ToneTable):
+        step = tone_correction(target, time, drive, measured, response_at(target.frequencies), ramp=ramp, gain=gain,
+                               rcond=rcond)
+        error, floor = step.max_error_pct, step.noise_floor_pct
+        record = {"max_error_pct_before": error, "noise_floor_pct": floor,
+                  "error_pct_before": np.where(np.isfinite(step.error_pct), step.error_pct, -1).tolist(),
+                  "dropped_singular_values": step.dropped_singular_values}
+        report = f"error before the step: {error:.4g} % (largest over tones and channels; the noise is " \
+                 f"{floor:.2g} % on the weakest tone)"
+        new = step.drive
+    else:
+        reference = ramped_over(target, time, ramp)
+        if band is None:       # where the target has content and the response is known
+            try:
+                band = content_band(reference, fs, within=(max(known[0], 1.0 / (time[-1] - time[0])),
+                                                           min(known[1], 0.45 * fs)))
+            except ValueError as exc:
+                raise MicrovibError(f"{exc}, where the response is known: give --band") from None
+        comparison = compare_series(time, reference, measured, band=band, ramp=ramp)
+        if frf is None:
+            new = np.asarray(drive, dtype=float) + gain * planned_correction(rig, time, drive, measured, reference,
+                                                                            band=band, ramp=ramp)
+            dropped = 0
+        else:
+            step = series_correction(time, drive, measured, reference, response_at, band=band, gain=gain, rcond=rcond)
+            new, dropped = step.drive, step.dropped_singular_values
+        f, spectrum = comparison.frequencies, comparison.error_amplitude
+        keep = np.arange(f.size)[:: max(1, f.size // 400)]
+        error = float(np.nanmax(comparison.rms_error_pct))
+        floor = series_noise_floor_pct(reference, measured, fs, band, drive=drive)
+        record = {"max_error_pct_before": error, "noise_floor_pct": floor,
+                  "rms_error_pct_before": comparison.rms_error_pct.tolist(), "trac_before": comparison.trac.tolist(),
+                  "band_hz": [float(band[0]), float(band[1])], "dropped_singular_values": dropped,
+                  "error_spectrum": {"frequency_hz": f[keep].tolist(), "amplitude": spectrum[keep].tolist()}}
+        report = ("error before the step: RMS " + ", ".join(f"{c} {e:.3g} %" for c, e in zip(CHANNELS,
+                                                                                           comparison.rms_error_pct))
+                  + "; TRAC " + ", ".join(f"{t:.6f}" for t in comparison.trac))
+    reason = stop_reason(error, previous_error, floor)
+    if reason is not None and (reason[0] == "diverges" or (reason[0] == "floor" and error > previous_error)):
+        raise MicrovibError(reason[1])                  # a step from a worse drive: refused
+    if not np.all(np.isfinite(new)):
+        raise MicrovibError("the corrected drive is not finite (a degenerate response?); nothing written")
+    return Iteration(new, error, floor, record, report, None if reason is None else reason[1])
+
+
+class GainMemory:
+    """What the loop remembers of its steps: the gain halved, from then on, at the tones (or the lines, to
+    0.6 Hz) whose error grew from the best play to the next."""
+
+    def __init__(self, tones: bool):
+        self.tones, self.factors = tones, {}
+
+    def grew(self, base, play) -> None:
+        """Halve the share of the tones (or lines) whose error grew by more than a fifth from ``base`` to ``play``."""
+        if base is None:
+            return
+        if self.tones:
+            before = np.nan_to_num(base.comparison.vector_error_pct)
+            after = np.nan_to_num(play.comparison.vector_error_pct)
+            for k in range(before.shape[0]):
+                if np.max(after[k]) > 1.2 * np.max(before[k]):
+                    self.factors[("tone", k)] = 0.5 * self.factors.get(("tone", k), 1.0)
+            return
+        f = base.comparison.frequencies
+        grew = np.max(play.comparison.error_amplitude, axis=1) > 1.2 * np.max(base.comparison.error_amplitude, axis=1)
+        for k in np.nonzero(grew)[0]:
+            key = ("hz", round(float(f[k]), 1))
+            self.factors[key] = 0.5 * self.factors.get(key, 1.0)
+
+    def shares(self, frequencies) -> np.ndarray:
+        """Each tone's (by index) or line's (by frequency) share of the gain (f,)."""
+        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        out = np.ones(f.size)
+        if self.tones:
+            for k in range(f.size):
+                out[k] = self.factors.get(("tone", k), 1.0)
+            return out
+        if self.factors:
+            keys = sorted((hz, g) for (_, hz), g in self.factors.items())
+            grid = np.array([k[0] for k in keys])
+            gains = np.array([k[1] for k in keys])
+            nearest = np.abs(f[:, None] - grid[None, :]).argmin(axis=1)
+            close = np.abs(f - grid[nearest]) <= 0.6
+            out[close] = gains[nearest[close]]
+        return out

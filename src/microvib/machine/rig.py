@@ -1,0 +1,370 @@
+"""A virtual test rig: a machine as built, played like hardware, measured like hardware.
+
+A real rig takes a drive through a DAC, amplifiers that saturate, a machine
+that is not its model, a mount that is not rigid, and gives back what its
+transducer and acquisition make of the wrench. :class:`VirtualRig` does the
+same with a :class:`~microvib.mechanics.model.Simulator` as the truth:
+
+1. **DAC** (:class:`~microvib.machine.drive_path.DrivePath`): each drive sample held
+   until the next (``hold = "zoh"``) or reconstructed smoothly through the
+   samples (``"none"``: a delta-sigma DAC's interpolation, here the quintic
+   spline of :class:`~microvib.mechanics.simulation.DriveSignal`), and delayed by
+   ``delay`` (a held drive's to the nearest fine step, ``1 / (oversampling
+   fs)``; a smooth one's exactly).
+2. **Actuators**: each leg gives ``force_gain`` times the command (force
+   constants and amplifier gains a few percent apart), and drive samples
+   beyond the limit (``max_force``; for amplifier commands the amplifier's
+   ``max_voltage`` or ``max_current`` over its gain) are clipped
+   (saturation); the run counts the clipped samples instead of refusing.
+   With ``[actuators]`` in the machine the drive is amplifier commands and
+   the coils' currents are integrated with the motion (:mod:`microvib.mechanics.actuators`).
+3. **Machine**: the full nonlinear dynamics, integrated by the fixed-step RK4
+   of :mod:`microvib.mechanics.simulation` at ``oversampling`` times the drive rate, so
+   that the staircase's images above the Nyquist frequency are in the
+   continuous wrench as they are in hardware.
+4. **Mount, transducer and analog chain** (:mod:`microvib.machine.measurement`): the
+   mount's resonance, the wrench itself or a force plate's eight channels,
+   each channel's resonance, sensitivity, cross talk and the anti-alias
+   filter, all continuous, integrated exactly for a wrench that is linear
+   between fine samples and jumps where a held force jumps (its values just
+   before and just after each jump are both computed).
+5. **ADC**: the continuous signal sampled at the drive rate, white noise of
+   the stated density, and the latency.
+
+With no analog filter at all, the ADC reads the wrench at each DAC update
+just before the update (it shares the DAC's clock, and the DAC's output has
+not moved yet); the held force's staircase then shows in the samples as the
+force's previous samples, a whole sample late, and the hold's ``sinc(f/fs)``
+only in the part of the wrench that the machine smooths (below and about its
+suspension modes). Behind any filter the measured tones carry the hold, as
+on hardware.
+
+What it leaves out: structural modes of the base and the plate beyond the
+mount's and the sensors' resonances, friction in the joints, temperature
+drift, quantisation of the ADC and DAC.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ..mechanics import compiled
+from .drive_path import DEFAULT_PATH, DrivePath
+from ..errors import ModelError
+from .measurement import MeasurementChain
+from ..mechanics.model import Simulator
+from .plate import ForcePlate
+from ..mechanics.simulation import SPLINE_HALO, DriveSignal, HeldDrive, simulate
+
+
+class _DelayedSpline(DriveSignal):
+    """A drive read by its quintic spline ``delay`` seconds late (zero before its first sample)."""
+
+    def __init__(self, time, forces, delay: float):
+        super().__init__(time, forces)
+        self.delay = float(delay)
+
+    def __call__(self, t):
+        return super().__call__(np.asarray(t, dtype=float) - self.delay)
+
+    def scaled(self, gain) -> "_DelayedSpline":
+        return _DelayedSpline(self.time, self.forces * gain, self.delay)
+
+
+def _before_jumps(machine: Simulator, run, jumps: np.ndarray) -> np.ndarray:
+    """The wrench just before each fine sample in ``jumps``: the state there under the previous step's force."""
+    rate = compiled.twist_rate_for_forces(machine, run.pose[jumps], run.twist[jumps], run.leg_forces[jumps - 1])
+    return compiled.inverse_dynamics_and_wrench(machine, run.pose[jumps], run.twist[jumps], rate)[1]
+
+
+class Player(Protocol):
+    """Something that plays a drive and returns a measurement: the virtual rig, or your acquisition.
+
+    ``play(time, drive)`` takes the drive's uniform sample times (n,) [s] and
+    its values (n, 6) (leg forces [N]) and returns the measured wrench on the
+    mount about ``O`` at the same times (n, 6) [N, N m], in microvib's sign
+    convention. Implement it for your own data acquisition (for example: write
+    the drive to the DAQ's file format, run the test, read the force plate's
+    channels and convert them with :class:`~microvib.machine.plate.ForcePlate`).
+    """
+
+    def play(self, time: np.ndarray, drive: np.ndarray) -> np.ndarray: ...
+
+
+#: The largest step, over the coils' electrical time constant, that the rig integrates them with (RK4: 2.78).
+RK4_COIL_LIMIT = 2.5
+
+
+@dataclass
+class RigRun:
+    """What a play gave: the measurement and what the rig did on the way."""
+
+    time: np.ndarray                 #: (n,) [s]
+    measured: np.ndarray             #: (n, 6) measured wrench on the mount about O [N, N m]
+    raw: np.ndarray | None           #: (n, 8) the plate's measured channels [N], or None (ideal transducer)
+    saturated_samples: int = 0       #: drive samples clipped at max_force, over all legs
+    latency_samples: int = 0         #: the latency applied, in samples
+    notes: list = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class VirtualRig:
+    """A machine as built (``machine``) with its drive path, mount, transducer and measuring chain.
+
+    Attributes
+    ----------
+    machine : Simulator
+        The truth, which a planner does not know.
+    path : DrivePath
+        The DAC's hold and delay (a rig's delay is not negative: it cannot anticipate its drive).
+    force_gain : ndarray (6,) or float
+        Actual over commanded leg force, per leg.
+    plate : ForcePlate or None
+        The transducer: None for the ideal one (the wrench itself, six channels).
+    sensitivity_error, cross_talk, natural_frequency, damping_ratio : as :class:`MeasurementChain`
+        Per channel (six, or the plate's eight).
+    mount_frequency, mount_damping_ratio : float or None
+        The mount's resonance between machine and transducer [Hz], [-]; None: rigid.
+    output_matrix : ndarray (6, 6) or None
+        What the acquisition makes of the wrench the chain gives, ``y = O w`` (a calibration's fitted
+        sensitivities and cross talk, at the wrench); None: the identity.
+    noise_density : ndarray or float
+        White noise at the ADC, one-sided amplitude density per channel. [N/sqrt(Hz), N m/sqrt(Hz)]
+    anti_alias_hz : float or None
+        The analog anti-alias filter's cut-off [Hz]; None: none.
+    latency : float
+        DAC to ADC [s], whole samples of the drive rate.
+    oversampling : int
+        Simulation and analog chain run at this many times the drive rate.
+    seed : int
+    """
+
+    machine: Simulator
+    plate: ForcePlate | None = None
+    force_gain: object = 1.0
+    sensitivity_error: object = 0.0
+    cross_talk: object = None
+    natural_frequency: object = None
+    damping_ratio: object = None
+    noise_density: object = 0.0
+    anti_alias_hz: float | None = None
+    anti_alias_order: int = 4
+    latency: float = 0.0
+    oversampling: int = 4
+    seed: int = 0
+    path: DrivePath = DEFAULT_PATH
+    mount_frequency: float | None = None
+    mount_damping_ratio: float | None = None
+    output_matrix: object = None
+
+    def __post_init__(self):
+        if self.output_matrix is not None:
+            O = np.asarray(self.output_matrix, dtype=float)
+            if O.shape != (6, 6) or not np.all(np.isfinite(O)) or np.any(np.abs(np.diag(O) - 1) >= 0.5) \
+                    or np.any(np.abs(O - np.diag(np.diag(O))) >= 0.5):
+                raise ModelError("measurement.output_matrix", "must be a 6x6 matrix of finite numbers within 50 % "
+                                                              "of the identity")
+            object.__setattr__(self, "output_matrix", O)
+
+    @property
+    def _output(self) -> np.ndarray:
+        return np.eye(6) if self.output_matrix is None else self.output_matrix
+
+    @property
+    def channels(self) -> int:
+        return 6 if self.plate is None else 8
+
+    def measuring_response(self, frequencies, sample_rate: float) -> np.ndarray:
+        """Complex response (f, 6, 6) from the continuous wrench on the mount to the measured wrench, noise aside.
+
+        ``O W C diag(1 + e) diag(h) P`` times the latency's ``exp(-i 2 pi f L)``: the plate's channels ``P``
+        (identity for the ideal transducer), each channel's continuous analog path ``h`` (the mount's
+        resonance, the sensor's, the anti-alias filter: :meth:`MeasurementChain.analog_response`), its
+        sensitivity ``e`` and cross talk ``C``, the plate's formulae ``W`` back to the wrench and the output
+        matrix ``O``
+        (:mod:`microvib.machine.measurement`). The mount's and the filter's responses are common to all channels, so
+        their order among the matrices does not matter.
+        """
+        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        analog, digital = self._chains(sample_rate)
+        P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T      # (k, 6)
+        W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T      # (6, k)
+        gains = analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]                     # C diag(1 + e)
+        h = analog.analog_response(f)                                                           # (f, k)
+        delay = np.exp(-2j * np.pi * f * digital.latency_samples / sample_rate)
+        chain = ((self._output @ W @ gains)[None] * h[:, None, :]) @ P
+        return chain * delay[:, None, None]
+
+    def chain_gains(self) -> np.ndarray:
+        """The chain's static part (6, 6), ``O W C diag(1 + e) P``: the measured wrench per wrench on the mount
+        where the analog filters pass with unit gain."""
+        analog = self._chains(20_000.0)[0]
+        P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T
+        W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T
+        return self._output @ W @ (analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]) @ P
+
+    def response(self, frequencies, sample_rate: float) -> np.ndarray:
+        """Small-motion response (f, 6, 6) from the drive to the measured wrench at ``sample_rate``.
+
+        The drive path's ``P(f)`` (:meth:`DrivePath.response`), the legs' gains, the machine's
+        :func:`~microvib.mechanics.small_motion.drive_response` and :meth:`measuring_response`: what an
+        identification of this rig estimates, to the small-motion approximation and below the Nyquist
+        frequency, when its chain has an analog filter (without one, the samples of a held drive's staircase
+        carry no hold: see the module docstring).
+        """
+        from ..mechanics.small_motion import drive_response
+        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        gain = np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
+        G = drive_response(self.machine, f) * (gain[None, None, :] * self.path.response(f, sample_rate)[:, None, None])
+        return self.measuring_response(f, sample_rate) @ G
+
+    def _drive_limit(self):
+        """Where the drive saturates: ``max_force`` [N] for force drives; for commands [V], the amplifier's
+        output limit (``max_voltage`` or ``max_current``) over its gain."""
+        coils = self.machine.actuators
+        if coils is None:
+            return self.machine.max_force
+        limit = coils.max_voltage if coils.amplifier == "voltage" else coils.max_current
+        return None if limit is None else limit / coils.amplifier_gain
+
+    def _check_coil_step(self, step: float) -> None:
+        """Refuse an integration step the coils' electrics cannot take: classical RK4 on ``di/dt = -i / tau``
+        is stable for ``step / tau`` up to 2.78; past about 2.5 it is neither stable nor accurate."""
+        coils = self.machine.actuators
+        if coils is None:
+            return
+        if coils.amplifier == "current":
+            if coils.current_bandwidth is None:
+                return
+            rate, what = 2 * np.pi * coils.current_bandwidth, f"current loop of {coils.current_bandwidth:g} Hz"
+        else:
+            rate = float(np.max(np.asarray(coils.resistance) / np.asarray(coils.inductance)))
+            what = f"coils' R/L of {rate:.4g} 1/s"
+        if rate * step > RK4_COIL_LIMIT:
+            needed = int(np.ceil(rate * step * self.oversampling / RK4_COIL_LIMIT))
+            raise ModelError("measurement.oversampling", f"{self.oversampling} is too few for the {what} at this "
+                                                         f"drive rate (the integration step would be {step:.3g} s); "
+                                                         f"give at least {needed}")
+
+    def _chains(self, sample_rate: float):
+        """The analog chain at the fine rate (mount, sensors, gains, anti-alias filter) and the ADC's (noise,
+        latency) at ``sample_rate``."""
+        analog = MeasurementChain(self.channels, sample_rate * self.oversampling,
+                                  sensitivity_error=self.sensitivity_error, cross_talk=self.cross_talk,
+                                  natural_frequency=self.natural_frequency, damping_ratio=self.damping_ratio,
+                                  anti_alias_hz=self.anti_alias_hz, anti_alias_order=self.anti_alias_order,
+                                  mount_frequency=self.mount_frequency, mount_damping_ratio=self.mount_damping_ratio)
+        digital = MeasurementChain(self.channels, sample_rate, noise_density=self.noise_density,
+                                   latency=self.latency, seed=self.seed)
+        return analog, digital
+
+    def play(self, time: np.ndarray, drive: np.ndarray) -> np.ndarray:
+        """The measured wrench (n, 6) for a drive of leg forces (n, 6) at uniform ``time`` (:class:`Player`)."""
+        return self.run(time, drive).measured
+
+    def run(self, time: np.ndarray, drive: np.ndarray) -> RigRun:
+        """The whole play of one drive in memory (:meth:`run_blocks` for long ones)."""
+        pieces = list(self.run_blocks([(time, drive)]))
+        return RigRun(np.concatenate([p.time for p in pieces]), np.concatenate([p.measured for p in pieces]),
+                      None if self.plate is None else np.concatenate([p.raw for p in pieces]),
+                      sum(p.saturated_samples for p in pieces), pieces[0].latency_samples)
+
+    @staticmethod
+    def _as_played(drive, gain, limit):
+        """The drive times the legs' gains, clipped at ``limit``; and how many samples were clipped."""
+        drive = drive * gain
+        if limit is None:
+            return drive, 0
+        return np.clip(drive, -limit, limit), int(np.count_nonzero(np.abs(drive) > limit))
+
+    def _fine_delay(self, dt: float) -> int:
+        """A held drive's delay in fine steps (the delay rounded to the nearest)."""
+        return int(round(self.path.delay * self.oversampling / dt))
+
+    def run_blocks(self, blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> Iterator[RigRun]:
+        """Play a drive that arrives in consecutive blocks; one :class:`RigRun` per block, states carried."""
+        m = int(self.oversampling)
+        if m < 1:
+            raise ModelError("measurement.oversampling", f"must be a whole number >= 1, got {self.oversampling!r}")
+        if self.path.delay < 0:
+            raise ModelError("drive.delay", f"a rig cannot play its drive early: the delay must not be negative, "
+                                            f"got {self.path.delay!r} s")
+        state, carry, runs = np.zeros(12), compiled.FixedStepState(), None
+        gain = np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
+        limit = self._drive_limit()
+        held = self.path.hold == "zoh"
+        start = None            # the time of the last fine sample played, the next block's first
+        history_t, history_d = np.zeros(0), np.zeros((0, 6))     # the drive samples before this block
+        pieces = iter(blocks)
+        following = next(pieces, None)
+        while following is not None:
+            time, drive = (np.asarray(a, dtype=float) for a in following)
+            following = next(pieces, None)          # its first samples shape the spline near this block's end
+            if runs is None:
+                dt = float(time[1] - time[0])
+                self._check_coil_step(dt / m)
+                analog, digital = self._chains(1.0 / dt)
+                runs = analog.start(), digital.start()
+                t0, lag = float(time[0]), self._fine_delay(dt)
+                keep_before = SPLINE_HALO + int(np.ceil(self.path.delay / dt)) + 2
+            drive, saturated = self._as_played(drive, gain, limit)
+            first = time[0] if start is None else start
+            fine = first + dt / m * np.arange(round((time[-1] - first) / dt * m) + 1)
+            if held:            # the force over each fine step: the drive sample held there, ``lag`` steps late
+                joined_t, joined_d = np.concatenate([history_t, time]), np.concatenate([history_d, drive])
+                index = np.floor((np.round((fine - t0) / dt * m) - lag) / m + 1e-9).astype(int)
+                index -= int(round((joined_t[0] - t0) / dt))
+                forces = np.where((index >= 0)[:, None], joined_d[np.clip(index, 0, joined_d.shape[0] - 1)], 0.0)
+                signal_ = HeldDrive(fine, forces)
+            else:               # the spline through the samples, the block's and their neighbours', read late
+                ahead_t, ahead_d = np.zeros(0), np.zeros((0, 6))
+                if following is not None:
+                    ahead_t = np.asarray(following[0][:SPLINE_HALO], dtype=float)
+                    ahead_d = self._as_played(np.asarray(following[1][:SPLINE_HALO], dtype=float), gain, limit)[0]
+                signal_ = _DelayedSpline(np.concatenate([history_t, time, ahead_t]),
+                                         np.concatenate([history_d, drive, ahead_d]), self.path.delay)
+            run = simulate(self.machine, signal_, fine, initial_pose=state[:6], initial_twist=state[6:], carry=carry)
+            state = np.concatenate([run.pose[-1], run.twist[-1]])
+            after = run.wrench
+            before = after.copy()
+            if held and (self.machine.actuators is None or (self.machine.actuators.amplifier == "current"
+                                                            and self.machine.actuators.current_bandwidth is None)):
+                jumps = 1 + np.nonzero(np.any(run.leg_forces[1:] != run.leg_forces[:-1], axis=1))[0]
+                if jumps.size:
+                    before[jumps] = _before_jumps(self.machine, run, jumps)
+            if start is None:   # the drive's first sample: before it, the machine at rest under no force
+                before[0] = 0.0
+                new = slice(0, None)
+            else:               # the block's first fine sample was the previous block's last
+                new = slice(1, None)
+            to_channels = (lambda w: w) if self.plate is None else self.plate.channels_from_wrench
+            analog_out = runs[0].measure(to_channels(after[new]), to_channels(before[new]))
+            keep = slice(0, None, m) if start is None else slice(m - 1, None, m)
+            channels = runs[1].measure(analog_out[keep])
+            measured = channels if self.plate is None else self.plate.wrench_from_channels(channels)
+            if self.output_matrix is not None:
+                measured = measured @ self.output_matrix.T
+            yield RigRun(time, measured, None if self.plate is None else channels, saturated,
+                         digital.latency_samples)
+            start = float(time[-1])
+            history_t = np.concatenate([history_t, time])[-keep_before:]
+            history_d = np.concatenate([history_d, drive])[-keep_before:]
+
+
+class RigPlayer:
+    """The virtual rig as a :class:`Player` whose noise differs from play to play, as hardware's: drawn from the
+    rig's seed and the drive's bytes (the same drive, the same measurement)."""
+
+    def __init__(self, rig: VirtualRig):
+        self.rig = rig
+
+    def play(self, time, drive):
+        import dataclasses
+        import hashlib
+        digest = hashlib.sha256(np.ascontiguousarray(drive, dtype=float).tobytes()).hexdigest()
+        seed = int(hashlib.sha256(f"{self.rig.seed}:{digest}".encode()).hexdigest()[:15], 16)
+        return dataclasses.replace(self.rig, seed=seed).play(time, drive)
