@@ -31,10 +31,10 @@ def _main_options(show_version: bool = typer.Option(False, "--version", callback
                                                     help="Print the version and exit.")):
     """Model and plan the drive of a Gough-Stewart micro-vibration simulator."""
 config_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="Inspect model files.")
-app.add_typer(config_app, name="config")
+app.add_typer(config_app, name="config", short_help="Inspect model files: config show.")
 rig_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None, help="The virtual test rig: play drives on a "
                                                                          "machine as built, measured like hardware.")
-app.add_typer(rig_app, name="rig")
+app.add_typer(rig_app, name="rig", short_help="The virtual rig: rig run, rig draw.")
 
 
 class Interrupted(BaseException):

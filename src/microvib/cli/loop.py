@@ -12,15 +12,17 @@ from ..errors import MicrovibError, RequestError
 from .app import (ConfigOption, Interrupted, TargetOption, _drive_inputs, _load_target, _write_sidecar, app, user_errors)
 
 
-@app.command()
+@app.command(short_help="An identification drive: six uncorrelated random signals.")
 @user_errors
 def excite(out: Path = typer.Option(..., "--out", dir_okay=False,
                                     help="Excitation drive to write: CSV or .npy, in the model's drive units."),
            config: Optional[Path] = ConfigOption,
            sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="Drive sample rate [Hz]."),
            duration: float = typer.Option(10.0, "--duration", help="Length, ramps included [s]."),
-           band: tuple[float, float] = typer.Option((5.0, 500.0), "--band", help="Excited band LO HI [Hz]."),
-           level: float = typer.Option(0.05, "--level", help="RMS per leg [N, or V with [actuators]]."),
+           band: tuple[float, float] = typer.Option((5.0, 500.0), "--band", metavar="LO HI",
+                                                    help="Excited band LO HI [Hz]."),
+           level: float = typer.Option(0.5, "--level", help="RMS per leg [N, or V with [actuators]]: 0.5 N, as "
+                                       "campaign excites."),
            ramp: float = typer.Option(0.5, "--ramp", help="Raised-cosine ramp in and out [s]."),
            seed: int = typer.Option(0, "--seed", help="Seed of the random signals.")):
     """An identification drive: six uncorrelated band-limited random signals, ramped, within the limits.
@@ -28,6 +30,11 @@ def excite(out: Path = typer.Option(..., "--out", dir_okay=False,
     In the model's drive units (leg forces, or amplifier commands with
     [actuators]); max_force is checked on a force drive, max_voltage and
     max_current (through the amplifier gain) on commands. Writes a sidecar.
+
+    Example:
+
+    \b
+      microvib excite --band 2 1000 --duration 4 --out exc.csv
     """
     import numpy as np
 
@@ -62,7 +69,7 @@ def _identified(drive: Path, measured: Path, model, resolution: float):
     return time, estimate_frf(time, u, y, resolution=resolution, window=(time[0] + ramp, time[-1] - ramp))
 
 
-@app.command()
+@app.command(short_help="The 6x6 frequency response of a played excitation (H1).")
 @user_errors
 def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The excitation drive played."),
              measured: Path = typer.Option(..., "--measured", dir_okay=False, help="The wrench measured (time,Fx..Mz)."),
@@ -75,6 +82,11 @@ def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Th
     columns legs), coherence (f, 6), condition (f,), relative_error (f, 6),
     blocks and resolution_hz. The ramps named in the drive's sidecar are left
     out of the estimate.
+
+    Example:
+
+    \b
+      microvib identify --drive exc.csv --measured meas.csv --out frf.npz
     """
     import numpy as np
 
@@ -90,7 +102,7 @@ def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Th
                f"blocks; coherence above 0.9 on {int(band.sum())} lines")
 
 
-@app.command()
+@app.command(short_help="Fit the design and its drive path to a played excitation.")
 @user_errors
 def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The excitation drive played."),
               measured: Path = typer.Option(..., "--measured", dir_okay=False,
@@ -106,7 +118,7 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
                   help="The machine's tolerances ([tolerances], as for rig draw): each parameter's prior spread; "
                        "the example's when omitted."),
               resolution: float = typer.Option(5.0, "--resolution", help="Frequency resolution of the FRF [Hz]."),
-              band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines fitted LO HI [Hz]; "
+              band: Optional[tuple[float, float]] = typer.Option(None, "--band", metavar="LO HI", help="Lines fitted LO HI [Hz]; "
                                                                  "when omitted, every line above three times the "
                                                                  "design's highest suspension mode and inside the "
                                                                  "excitation's recorded band (coherent lines only)."),
@@ -127,7 +139,10 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     unless --accept. The calibrated file keeps the design's drive kind and is
     a valid model and rig file.
 
-    Example: microvib calibrate --drive exc.csv --measured meas.csv --measurement rig.toml --out cal.toml
+    Example:
+
+    \b
+      microvib calibrate --drive exc.csv --measured meas.csv --measurement src/microvib/data/example_rig.toml --out cal.toml
     """
     import numpy as np
 
@@ -188,7 +203,7 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     typer.echo(f"wrote {out}")
 
 
-@app.command()
+@app.command(short_help="One drive correction from a play, tone by tone or in time.")
 @user_errors
 def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The drive played, D_k."),
             measured: Path = typer.Option(..., "--measured", dir_okay=False, help="What it gave, M_k (time,Fx..Mz)."),
@@ -202,7 +217,7 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
             gain: float = typer.Option(1.0, "--gain", help="B, the step's gain (0 < B <= 1.5)."),
             rcond: float = typer.Option(1e-3, "--rcond", help="Singular values of H below this fraction of the "
                                                               "largest are left out of its inverse."),
-            band: Optional[tuple[float, float]] = typer.Option(None, "--band", help="Lines corrected LO HI [Hz] "
+            band: Optional[tuple[float, float]] = typer.Option(None, "--band", metavar="LO HI", help="Lines corrected LO HI [Hz] "
                                                                "(time series); when omitted, where the target has "
                                                                "content (all but 1e-8 of its energy) and the "
                                                                "response is known.")):
@@ -218,6 +233,11 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     gained less than a tenth, and refuses any drive beyond the limits.
     Without --frf the response is the model's, through the measuring chain
     its file declares.
+
+    Example:
+
+    \b
+      microvib iterate --drive drive.csv --measured meas.csv --config calibrated.toml --out drive_2.csv
     """
     import numpy as np
 
@@ -266,7 +286,7 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     typer.echo(f"{report}; wrote {out}")
 
 
-@app.command()
+@app.command(short_help="The whole loop on a machine: excite ... iterate, every file kept.")
 @user_errors
 def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folder for every drive, measurement, "
                                       "the FRF, the calibrated model, summary.json and report.html (new or empty)."),
@@ -324,8 +344,10 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     fails partway keeps what it measured; the same command again goes on from
     there without playing again what was played.
 
-    Example: microvib campaign --target src/microvib/data/example_tones.csv --rig
-    src/microvib/data/example_rig.toml --out campaign-out
+    Example:
+
+    \b
+      microvib campaign --target src/microvib/data/example_tones.csv --rig src/microvib/data/example_rig.toml --out c
     """
     import math
     from importlib import resources

@@ -12,7 +12,7 @@ from .app import (ConfigOption, _drive_inputs, _progress_bar,
                   _write_sidecar, app, rig_app, user_errors)
 
 
-@app.command()
+@app.command(short_help="A force plate's eight channels to the wrench on the mount.")
 @user_errors
 def plate(plate_file: Path = typer.Option(..., "--plate", dir_okay=False,
                                           help="Plate file (TOML with a [plate] table): sensor offsets, depth, "
@@ -28,6 +28,11 @@ def plate(plate_file: Path = typer.Option(..., "--plate", dir_okay=False,
     moments about the sensor-plane centre), moves the moment to the mount
     point O on the top surface and turns the plate frame (z down) into the
     simulator's base frame (z up). Streams block by block.
+
+    Example:
+
+    \b
+      microvib plate --plate src/microvib/data/example_plate.toml --channels raw.csv --out wrench.csv
     """
     import hashlib
 
@@ -51,7 +56,7 @@ def plate(plate_file: Path = typer.Option(..., "--plate", dir_okay=False,
     typer.echo(f"wrote {out}: {reader.rows} samples")
 
 
-@rig_app.command("run")
+@rig_app.command("run", short_help="Play a drive on the virtual rig, measured like hardware.")
 @user_errors
 def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
                                           help="Rig file: a model file (the machine as built) with an optional "
@@ -69,6 +74,11 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
     max_force and the latency applied. The noise of a play is drawn from the
     rig's seed and the drive's hash: same rig and drive, same bytes; another
     drive, other noise, as on hardware.
+
+    Example:
+
+    \b
+      microvib rig run --rig src/microvib/data/example_rig.toml --drive drive.csv --out meas.csv
     """
     import contextlib
     import dataclasses
@@ -113,7 +123,7 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
     typer.echo(f"wrote {out}: {reader.rows} samples{note}")
 
 
-@rig_app.command("draw")
+@rig_app.command("draw", short_help="Draw a machine as built from a design and its tolerances.")
 @user_errors
 def rig_draw(tolerances: Path = typer.Option(..., "--tolerances", dir_okay=False,
                                              help="Tolerance file: [tolerances] (joint offsets [m], relative mass, "
@@ -122,7 +132,13 @@ def rig_draw(tolerances: Path = typer.Option(..., "--tolerances", dir_okay=False
              seed: int = typer.Option(..., "--seed", help="Seed of the draw: the same seed, the same machine."),
              out: Path = typer.Option(..., "--out", dir_okay=False, help="Rig file to write (TOML)."),
              config: Optional[Path] = ConfigOption):
-    """Draw a machine as built at random from a design model and tolerances; write it as a rig file."""
+    """Draw a machine as built at random from a design model and tolerances; write it as a rig file.
+
+    Example:
+
+    \b
+      microvib rig draw --tolerances src/microvib/data/example_tolerances.toml --seed 1 --out rig.toml
+    """
     from ..files.model_file import load_model
     from ..files.rig_file import draw_rig_text, load_rig
     from ..files import check_outputs, write_text

@@ -12,10 +12,16 @@ from ..errors import MicrovibError
 from .app import (ConfigOption, app, config_app, user_errors)
 
 
-@config_app.command("show")
+@config_app.command("show", short_help="Print the effective model with units (a loadable model file).")
 @user_errors
 def config_show(config: Optional[Path] = ConfigOption):
-    """Print the effective model with units."""
+    """Print the effective model with units.
+
+    Example:
+
+    \b
+      microvib config show --config src/microvib/data/example_rig.toml
+    """
     from ..files.model_file import describe, load_model
     typer.echo(describe(load_model(config)))
 
@@ -30,12 +36,18 @@ def _modes_table(freqs, names, reference_rows, label="microvib") -> str:
     return "\n".join(lines)
 
 
-@app.command()
+@app.command(short_help="Natural frequencies and mode shapes (the paper's Table 3).")
 @user_errors
 def modes(config: Optional[Path] = ConfigOption,
-          engine: str = typer.Option("microvib", "--engine", help="'microvib' (our model) or 'mujoco'."),
+          engine: str = typer.Option("microvib", "--engine", metavar="[microvib|mujoco]", help="'microvib' (our model) or 'mujoco'."),
           as_json: bool = typer.Option(False, "--json", help="Print a JSON object instead of a table.")):
-    """Natural frequencies and mode shapes (paper Table 3, eq. 74)."""
+    """Natural frequencies and mode shapes (paper Table 3, eq. 74).
+
+    Example:
+
+    \b
+      microvib modes --engine mujoco
+    """
     import numpy as np
 
     from ..files.model_file import load_model
@@ -70,7 +82,7 @@ def modes(config: Optional[Path] = ConfigOption,
 
 # --- planning, simulation, comparison -----------------------------------------
 
-@app.command()
+@app.command(short_help="The model's linear 6x6 frequency response (drive to wrench).")
 @user_errors
 def frf(config: Optional[Path] = ConfigOption,
         freq: list[float] = typer.Option([50.0, 100.0, 200.0, 250.0], "--freq",
@@ -81,6 +93,11 @@ def frf(config: Optional[Path] = ConfigOption,
 
     The drive is leg forces [N], or with [actuators] the amplifier commands
     [V] (the back-EMF of voltage amplifiers included).
+
+    Example:
+
+    \b
+      microvib frf --band 1 1000 --out frf.csv
     """
     import numpy as np
 

@@ -13,7 +13,7 @@ from .app import (ConfigOption, TargetOption, _check_outputs, _drive_inputs, _lo
                   _stage_bar, _write_sidecar, app, user_errors)
 
 
-@app.command()
+@app.command(short_help="Plan the drive whose base wrench is the target.")
 @user_errors
 def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
                                   help="Drive file to write: CSV (time,f1..f6) [s, N], or .npy (n, 7) for long runs."),
@@ -22,7 +22,7 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
          sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="Drive sample rate [Hz]."),
          duration: float = typer.Option(1.0, "--duration", help="Drive length, ramps included [s]."),
          ramp: float = typer.Option(0.1, "--ramp", help="Raised-cosine ramp in and out [s]."),
-         method: str = typer.Option("exact", "--method",
+         method: str = typer.Option("exact", "--method", metavar="[exact|paper|frf]",
                                     help="exact (full nonlinear, default), paper (eqs. 61-72) or frf (linear)."),
          zoh: bool = typer.Option(False, "--zoh", help="Pre-compensate a zero-order-hold DAC (for hardware; "
                                                        "holds the whole drive in memory). A model file whose "
@@ -44,6 +44,11 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     force, stroke and velocity. The exact method streams: it plans and
     writes in chunks, so memory does not grow with --duration. The limits
     max_force and max_stroke are checked on exactly the signal written.
+
+    Example:
+
+    \b
+      microvib plan --target src/microvib/data/example_tones.csv --duration 2 --out drive.csv
     """
     from ..files.model_file import load_model
     from ..files import write_planned_drive
@@ -81,13 +86,13 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     typer.echo(f"wrote {out} and {sidecar(out)}: {meta['samples']} samples, peak leg force {peak:.4g} N")
 
 
-@app.command()
+@app.command(short_help="The wrench of a drive in microvib's own nonlinear simulation.")
 @user_errors
 def simulate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive file: CSV (time,f1..f6) or .npy."),
              out: Path = typer.Option(..., "--out", dir_okay=False,
                                       help="Wrench file to write: CSV (time,Fx..Mz) or .npy."),
              config: Optional[Path] = ConfigOption,
-             integrator: str = typer.Option("fixed", "--integrator",
+             integrator: str = typer.Option("fixed", "--integrator", metavar="[fixed|reference]",
                                             help="fixed (compiled RK4 on the samples, default) or reference "
                                                  "(adaptive DOP853, rtol 1e-12, about 50 times slower).")):
     """Full nonlinear forward dynamics from rest under a drive; writes the wrench on the mount.
@@ -97,6 +102,11 @@ def simulate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Dr
     the drive's length. The default integrator is compiled fixed-step RK4
     (within 2e-8 of the reference's wrench peak on Table 4 at 20 kHz);
     --integrator reference is the adaptive DOP853 it is checked against.
+
+    Example:
+
+    \b
+      microvib simulate --drive drive.csv --out wrench.csv
     """
     from ..files.model_file import load_model
     from ..files import SeriesReader, SeriesWriter, drive_columns, wrench_provenance
@@ -119,7 +129,7 @@ def simulate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Dr
     typer.echo(f"wrote {out}: {reader.rows} samples")
 
 
-@app.command()
+@app.command(short_help="The wrench of a drive in the MuJoCo engine.")
 @user_errors
 def verify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Drive file: CSV (time,f1..f6) or .npy."),
            out: Path = typer.Option(..., "--out", dir_okay=False,
@@ -133,6 +143,11 @@ def verify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Driv
     drive's length. Fails, writing nothing, when the engine warns, turns
     unstable or its joints open by more than 1 micrometre. Needs the optional
     extra: pip install 'microvib[verify]'.
+
+    Example:
+
+    \b
+      microvib verify --drive drive.csv --out wrench_mujoco.csv
     """
     import numpy as np
 
@@ -170,7 +185,7 @@ def verify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="Driv
                f"largest spherical-joint gap {gap:.2g} m")
 
 
-@app.command()
+@app.command(short_help="A wrench against its target: tones, series, orders.")
 @user_errors
 def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
                                         help="Wrench file: CSV (time,Fx..Mz) or .npy."),
@@ -183,7 +198,7 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
             ramp: Optional[float] = typer.Option(None, "--ramp", help="Ramp to exclude at each end [s]; read from "
                                                                       "the provenance when omitted."),
             band: Optional[tuple[float, float]] = typer.Option(
-                None, "--band", help="Time series: the band LO HI [Hz] compared; when omitted, the band that holds "
+                None, "--band", metavar="LO HI", help="Time series: the band LO HI [Hz] compared; when omitted, the band that holds "
                                      "all but 1e-8 of the target's energy."),
             speed_step: float = typer.Option(50.0, "--speed-step", help="Wheel run-ups: the speed step [rpm] of "
                                                                         "the order tracking's blocks."),
@@ -204,6 +219,11 @@ def compare(wrench: Path = typer.Option(..., "--wrench", dir_okay=False,
     Without --target the target is the one the wrench was planned for, from
     its provenance (WRENCH.json, else the drive's sidecar); a --target that
     differs from it is refused.
+
+    Example:
+
+    \b
+      microvib compare --wrench wrench.csv --json
     """
     import math
 

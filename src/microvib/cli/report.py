@@ -10,11 +10,17 @@ import typer
 from .app import (app, user_errors)
 
 
-@app.command()
+@app.command(short_help="The paper end to end: modes, Table 5, report.")
 @user_errors
 def reproduce(out: Path = typer.Option(Path("microvib-out"), "--out", file_okay=False,
                                        help="Folder for report.html, figures, CSV tables and summary.json.")):
-    """Reproduce the paper end to end on the built-in model: modes, planning, simulation, engine, report."""
+    """Reproduce the paper end to end on the built-in model: modes, planning, simulation, engine, report.
+
+    Example:
+
+    \b
+      microvib reproduce --out microvib-out
+    """
     from ..report.reproduce import reproduce as run
     summary = run(out, progress=lambda msg: typer.echo(msg, err=True))
     t5 = summary["table5"]
@@ -26,14 +32,20 @@ def reproduce(out: Path = typer.Option(Path("microvib-out"), "--out", file_okay=
     typer.echo(f"report: {out / 'report.html'}")
 
 
-@app.command()
+@app.command(short_help="Measure speed and memory (figures, not tests).")
 def bench(as_json: bool = typer.Option(False, "--json", help="Print a JSON object instead of text."),
           long_minutes: list[float] = typer.Option([1.0, 10.0], "--long-minutes",
                                                    help="Wheel run-up lengths to plan [min]; repeat the option "
                                                         "for several."),
           quick: bool = typer.Option(False, "--quick", help="Every size and duration x 0.01: checks that the "
                                                             "benchmark runs (seconds); the figures mean little.")):
-    """Measure speed: inverse dynamics, planning, engine verification, long runs (about a minute)."""
+    """Measure speed: inverse dynamics, planning, engine verification, long runs (about a minute).
+
+    Example:
+
+    \b
+      microvib bench --quick
+    """
     from ..bench import format_benchmarks, run_benchmarks
     result = run_benchmarks(progress=lambda msg: typer.echo(msg, err=True), long_minutes=tuple(long_minutes),
                             scale=0.01 if quick else 1.0)
