@@ -33,13 +33,22 @@ def campaign_report(summary: dict, result, design_rig, fs: float, model, orders=
     tones = summary["target_kind"] == "tones"
     key = "max_difference_pct" if tones else "rms_error_pct"
     f = frf.frequency_hz
-    lines = (f >= 1.0) & np.all(np.isfinite(frf.H), axis=(1, 2))
-    figures = [img(plots.convergence_figure([p[key] for p in plays], summary["settings"]["tolerance_pct"],
-                                            "largest amplitude error [%]" if tones else "largest RMS error [%]"),
-                   "convergence"),
-               img(plots.frf_comparison_figure(f[lines], frf.H[lines], {
-                   "design": design_rig.response(f[lines], fs), "calibrated": cal.rig.response(f[lines], fs)}),
-                   "measured response against the design and the calibrated model")]
+    excited = summary["settings"]["excitation_band"]
+    lines = ((f >= max(1.0, excited[0])) & (f <= excited[1]) & np.all(np.isfinite(frf.H), axis=(1, 2))
+             & (np.min(frf.coherence, axis=1) >= 0.5))           # where the response was identified
+    if not np.any(lines):
+        lines = (f >= 1.0) & np.all(np.isfinite(frf.H), axis=(1, 2))
+    command = model.actuators is not None
+    figures = [img(plots.convergence_figure(
+        [p[key] for p in plays], summary["settings"]["tolerance_pct"],
+        "largest amplitude error [%]" if tones else "largest RMS error [%]",
+        phases=[p["max_phase_error_deg"] for p in plays] if tones else None,
+        phase_tolerance=summary["settings"]["tolerance_deg"] if tones else None,
+        noise=[p["noise_floor_pct"] for p in plays], kinds=[p["kind"] for p in plays]), "convergence"),
+        img(plots.frf_comparison_figure(f[lines], frf.H[lines], {
+            "design": design_rig.response(f[lines], fs), "calibrated": cal.rig.response(f[lines], fs)},
+            band=cal.band_hz if cal.lines else None, units="N/V, N m/V" if command else "N/N, N m/N"),
+            "measured response against the design and the calibrated model")]
     if tones:
         rows = [[i + 1, p["kind"], p["max_difference_pct"], p["max_phase_error_deg"], p["max_vector_error_pct"],
                  p["max_leakage_pct"], p["noise_floor_pct"]] for i, p in enumerate(plays)]

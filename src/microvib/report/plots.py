@@ -76,8 +76,10 @@ def mode_shapes_figure(model: Simulator, modes, translation: float = 0.04, rotat
     return fig
 
 
-def time_domain_figure(time, series: dict, window=None) -> Figure:
-    """Six channels in the time domain, one line per entry of ``series`` (the paper's Figure 10).
+def time_domain_figure(time, series: dict, window=None, reference: str | None = None) -> Figure:
+    """Six channels in the time domain, one line per entry of ``series`` (the paper's Figure 10); with
+    ``reference`` (a key of ``series``), each other entry's difference from it in a panel beneath, where
+    curves that lie on each other would hide it.
 
     Parameters
     ----------
@@ -85,17 +87,41 @@ def time_domain_figure(time, series: dict, window=None) -> Figure:
         Label -> wrench.
     window : (float, float), optional
         Time span shown. [s]
+    reference : str, optional
     """
-    fig = Figure(figsize=(12, 8))
-    axes = fig.subplots(3, 2, sharex=True).T.ravel()
+    fig = Figure(figsize=(12, 10 if reference else 8))
+    rows = 3
+    grid = fig.add_gridspec(2 * rows if reference else rows, 2, height_ratios=[3, 1.3] * rows if reference else None)
     keep = slice(None) if window is None else (time >= window[0]) & (time <= window[1])
     styles = ["-", "--", ":"]
-    for c, ax in enumerate(axes):
+    axes, diffs = [], []
+    for c in range(6):
+        col, row = c // 3, c % 3
+        ax = fig.add_subplot(grid[2 * row if reference else row, col])
+        axes.append(ax)
         for k, (label, w) in enumerate(series.items()):
             ax.plot(time[keep], w[keep, c], styles[k % 3], lw=1.2, label=label)
         ax.set_ylabel(f"{CHANNELS[c]} [{UNITS[c]}]")
         ax.grid(alpha=0.3)
-    return _finish_six(fig, axes, "time [s]", "upper right", "base wrench on the mount, time domain")
+        if reference:
+            dx = fig.add_subplot(grid[2 * row + 1, col], sharex=ax)
+            diffs.append(dx)
+            base = series[reference][keep, c]
+            for k, (label, w) in enumerate(series.items()):
+                if label != reference:
+                    dx.plot(time[keep], w[keep, c] - base, color=f"C{k}", lw=0.8, label=f"{label} - {reference}")
+            dx.set_ylabel(f"diff. [{UNITS[c]}]", fontsize=8)
+            dx.grid(alpha=0.3)
+            dx.ticklabel_format(axis="y", style="sci", scilimits=(-2, 2))
+    bottom = diffs if reference else axes
+    bottom[2].set_xlabel("time [s]"), bottom[5].set_xlabel("time [s]")
+    axes[0].legend(fontsize=8, loc="upper right")
+    if diffs:
+        diffs[0].legend(fontsize=7, loc="upper right")
+    fig.suptitle("base wrench on the mount, time domain" + (f" (beneath each: the difference from the {reference})"
+                                                             if reference else ""))
+    fig.tight_layout()
+    return fig
 
 
 def frequency_domain_figure(spectra: dict, target=None, fmax: float = 300.0) -> Figure:
@@ -135,9 +161,12 @@ def legs_figure(time, forces, strokes) -> Figure:
     """Leg force and stroke signals with their peaks."""
     fig = Figure(figsize=(12, 6))
     ax_f, ax_s = fig.subplots(2, 1, sharex=True)
-    for i in range(6):
-        ax_f.plot(time, forces[:, i], lw=0.8, label=f"leg {i + 1} (peak {np.abs(forces[:, i]).max():.3g} N)")
-        ax_s.plot(time, 1e6 * strokes[:, i], lw=0.8,
+    styles = ["-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1))]
+    colors = ["C0", "C1", "C2", "C3", "C4", "C5"]
+    for i in range(6):                         # a colour and a dash pattern each: told apart in grey too
+        ax_f.plot(time, forces[:, i], lw=1.0, ls=styles[i], color=colors[i],
+                  label=f"leg {i + 1} (peak {np.abs(forces[:, i]).max():.3g} N)")
+        ax_s.plot(time, 1e6 * strokes[:, i], lw=1.0, ls=styles[i], color=colors[i],
                   label=f"leg {i + 1} (peak {1e6 * np.abs(strokes[:, i]).max():.3g} µm)")
     ax_f.set_ylabel("leg force [N]"), ax_s.set_ylabel("stroke [µm]"), ax_s.set_xlabel("time [s]")
     for ax in (ax_f, ax_s):
@@ -185,32 +214,91 @@ def plate_layout_figure(plate) -> Figure:
     return fig
 
 
-def convergence_figure(errors, tolerance: float, ylabel: str) -> Figure:
-    """An iteration's error per play (log scale) against its tolerance."""
-    fig = Figure(figsize=(6, 3.5))
-    ax = fig.subplots()
+def convergence_figure(errors, tolerance: float, ylabel: str, phases=None, phase_tolerance: float | None = None,
+                       noise=None, kinds=None) -> Figure:
+    """A loop's error per play (log scale) against its tolerance; with ``phases`` [deg] a second panel of the
+    phase error against ``phase_tolerance``; ``noise`` the measurement's noise on the same scale, ``kinds`` each
+    play's kind (plan, step, step back, design plan) as its marker's label."""
+    panels = 2 if phases is not None else 1
+    fig = Figure(figsize=(6.5, 3.2 * panels))
+    axes = np.atleast_1d(fig.subplots(panels, 1, sharex=True))
     plays = np.arange(1, len(errors) + 1)
-    ax.semilogy(plays, errors, "o-", label="measured")
-    ax.axhline(tolerance, color="C3", ls="--", label=f"tolerance {tolerance:g}")
-    ax.set_xlabel("play"), ax.set_ylabel(ylabel)
-    ax.set_xticks(plays)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    unit = "%"
+    series = [(axes[0], errors, tolerance, ylabel, unit)]
+    if phases is not None:
+        series.append((axes[1], phases, phase_tolerance, "largest phase error [deg]", "deg"))
+    for ax, values, tol, label, u in series:
+        ax.semilogy(plays, np.maximum(values, 1e-6), "o-", label="measured")
+        if tol is not None:
+            ax.axhline(tol, color="C3", ls="--", label=f"tolerance {tol:g} {u}")
+        if noise is not None and u == "%":
+            ax.semilogy(plays, np.maximum(noise, 1e-6), "s:", color="0.5", ms=4, label="the noise alone")
+        if kinds is not None:
+            for x, y, kind in zip(plays, values, kinds):
+                ax.annotate(kind, (x, max(y, 1e-6)), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[-1].set_xlabel("play"), axes[-1].set_xticks(plays)
     fig.tight_layout()
     return fig
 
 
-def frf_comparison_figure(frequencies, measured, models: dict, leg: int = 0) -> Figure:
-    """``|H|`` from one leg's drive to each wrench channel: measured (identified) against models' responses."""
-    fig = Figure(figsize=(10, 7))
-    axes = fig.subplots(3, 2, sharex=True).T.ravel()
-    for c, ax in enumerate(axes):
-        ax.loglog(frequencies, np.abs(measured[:, c, leg]), "k.", ms=3, label="identified")
+def frf_comparison_figure(frequencies, measured, models: dict, band=None, units: str = "N/N, N m/N",
+                          elements: int = 6) -> Figure:
+    """The identified response against models', magnitude and phase, for the elements that matter.
+
+    For each wrench channel, its largest element (the leg that drives it most, by the RMS over
+    ``frequencies``, the lines where it was identified: a hexapod's legs all push each axis, so the diagonal
+    is not where the response is) gets a magnitude panel and a phase panel (unwrapped), ``band`` (the fitted
+    lines) shaded.
+
+    Parameters
+    ----------
+    frequencies : ndarray (f,)
+        [Hz]
+    measured : ndarray (f, 6, 6)
+    models : dict[str, ndarray (f, 6, 6)]
+    band : (float, float), optional
+        [Hz]
+    units : str
+        Of the response's entries.
+    """
+    from matplotlib.ticker import FormatStrFormatter, NullFormatter, ScalarFormatter
+    size = np.sqrt(np.mean(np.abs(measured) ** 2, axis=0))            # (6 channels, 6 legs)
+    picks = [(c, int(np.argmax(size[c]))) for c in range(6)][:elements]
+    fig = Figure(figsize=(12, 2.4 * len(picks)))
+    grid = fig.subplots(len(picks), 2, sharex=True, squeeze=False)
+    for row, (c, leg) in enumerate(picks):
+        mag, ph = grid[row]
+        mag.loglog(frequencies, np.abs(measured[:, c, leg]), "k.", ms=2.5, label="identified")
+        reference = np.unwrap(np.angle(measured[:, c, leg]))
+        turns = 2 * np.pi * np.round(np.median(reference) / (2 * np.pi))
+        ph.semilogx(frequencies, np.degrees(reference - turns), "k.", ms=2.5)
         for k, (name, H) in enumerate(models.items()):
-            ax.loglog(frequencies, np.abs(H[:, c, leg]), color=f"C{k}", label=name)
-        ax.set_ylabel(f"|{CHANNELS[c]} / leg {leg + 1}|")
-        ax.grid(True, which="both", alpha=0.3)
-    return _finish_six(fig, axes, "frequency [Hz]", "lower right", f"response to leg {leg + 1}'s drive")
+            mag.loglog(frequencies, np.abs(H[:, c, leg]), color=f"C{k}", lw=1.0, label=name)
+            phase = np.unwrap(np.angle(H[:, c, leg]))
+            phase -= 2 * np.pi * np.round(np.median(phase - reference) / (2 * np.pi)) + turns
+            ph.semilogx(frequencies, np.degrees(phase), color=f"C{k}", lw=1.0)
+        for ax in (mag, ph):
+            if band is not None:
+                ax.axvspan(max(band[0], frequencies[0]), min(band[1], frequencies[-1]), color="C2", alpha=0.08,
+                           label="fitted lines" if ax is mag else None)
+            ax.grid(True, which="both", alpha=0.3)
+            ax.set_xlim(frequencies[0], frequencies[-1])
+            ax.xaxis.set_major_formatter(ScalarFormatter()), ax.xaxis.set_minor_formatter(NullFormatter())
+        mag.yaxis.set_major_formatter(FormatStrFormatter("%.3g"))
+        mag.yaxis.set_minor_formatter(FormatStrFormatter("%.3g"))
+        mag.tick_params(axis="y", which="minor", labelsize=7)
+        unit = UNITS[c] + ("/N" if "N/N" in units else "/V")
+        mag.set_ylabel(f"|{CHANNELS[c]} / leg {leg + 1}| [{unit}]", fontsize=8)
+        ph.set_ylabel(f"phase of {CHANNELS[c]} / leg {leg + 1} [deg]", fontsize=8)
+    grid[0, 0].legend(fontsize=7, loc="lower right")
+    grid[-1, 0].set_xlabel("frequency [Hz]"), grid[-1, 1].set_xlabel("frequency [Hz]")
+    fig.suptitle("the response from drive to measured wrench, each channel's largest element: identified and "
+                 "modelled")
+    fig.tight_layout()
+    return fig
 
 
 def series_error_figure(comparison) -> Figure:

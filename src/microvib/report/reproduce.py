@@ -88,7 +88,7 @@ def reproduce(out_dir, progress=print) -> dict:
     series = {"target": plan.target + plan.correction, "microvib simulation": sim.wrench}
     if have_engine:
         series["MuJoCo engine"] = eng.wrench
-    figures["time_domain"] = plots.time_domain_figure(sim.time, series, window=(0.2, 0.24))
+    figures["time_domain"] = plots.time_domain_figure(sim.time, series, window=(0.2, 0.24), reference="target")
     steady = (sim.time >= RAMP) & (sim.time <= DURATION - RAMP)
     spectra = {"microvib simulation": amplitude_spectrum(sim.time[steady], sim.wrench[steady])}
     if have_engine:
