@@ -31,7 +31,7 @@ __version__ = "0.2.0"
 
 #: public name -> the module that defines it
 _PUBLIC = {
-    "load_model": "files.model_file", "load_rig": "files.model_file", "Simulator": "mechanics.model",
+    "load_model": "files.model_file", "load_rig": "files.rig_file", "Simulator": "mechanics.model",
     "normal_modes": "mechanics.modes", "simulate": "mechanics.simulation", "DriveSignal": "mechanics.simulation",
     "base_wrench": "mechanics.dynamics", "inverse_dynamics": "mechanics.dynamics",
     "ToneTable": "disturbance.targets", "compare_tones": "disturbance.spectrum",

@@ -59,7 +59,7 @@ class OrderTrack:
         Each block's middle speed. [rad/s]
     orders : ndarray (h,)
         Harmonic numbers.
-    phasors : ndarray (b, h, channels), complex
+    phasors : ndarray (b, h, k), complex
         NaN where a block holds fewer than :data:`MIN_CYCLES` revolutions of the lowest order.
     """
 
@@ -75,7 +75,7 @@ def track_orders(time, signal, angle, speed, orders, *, speed_step: float) -> Or
     ----------
     time : ndarray (n,)
         [s]
-    signal : ndarray (n, channels)
+    signal : ndarray (n, k)
     angle, speed : ndarray (n,)
         The wheel's angle [rad] and speed [rad/s] at ``time``.
     orders : array_like (h,)

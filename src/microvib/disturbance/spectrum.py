@@ -33,7 +33,7 @@ def extract_tones(time, signal, frequencies, window=None, return_noise: bool = F
     ----------
     time : ndarray, shape (n,)
         [s]
-    signal : ndarray, shape (n, channels)
+    signal : ndarray, shape (n, k)
     frequencies : ndarray, shape (k,)
         [Hz]
     window : (float, float), optional
@@ -247,8 +247,8 @@ class SeriesComparison:
     target_rms: np.ndarray      #: (6,) RMS of r [N, N m]
     leakage_pct: np.ndarray     #: (6,) RMS of y where r is no target, over the largest target RMS of its kind
     frequencies: np.ndarray     #: (f,) lines of the error spectrum [Hz], in the band
-    error_amplitude: np.ndarray     #: (f, 6) |R - Y| as an amplitude spectrum (a sine of amplitude A shows A)
-    target_amplitude: np.ndarray    #: (f, 6) |R| the same way
+    error_amplitude: np.ndarray     #: (f, 6) ``|R - Y|`` as an amplitude spectrum (a sine of amplitude A shows A)
+    target_amplitude: np.ndarray    #: (f, 6) ``|R|`` the same way
 
     def summary(self, max_lines: int = 400) -> dict:
         """A JSON-ready dict; the error spectrum thinned to at most ``max_lines`` lines (each the largest of
@@ -333,7 +333,7 @@ def amplitude_spectrum(time, signal, window="hann"):
     -------
     freqs : ndarray, shape (m,)
         [Hz]
-    amplitude : ndarray, shape (m, channels)
+    amplitude : ndarray, shape (m, k)
     """
     time = np.asarray(time, dtype=float)
     signal = np.atleast_2d(np.asarray(signal, dtype=float).T).T

@@ -66,6 +66,8 @@ class SeriesReader:
     start_time, end_time : float
         [s]
 
+    Notes
+    -----
     Every block is checked as it is read: finite values and a uniform step
     (within :data:`UNIFORM_RTOL` of ``dt``); errors name the file, line and
     column (for ``.npy`` files the line is the row number, counted from 1).

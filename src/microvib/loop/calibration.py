@@ -39,7 +39,7 @@ steps below a tenth of the highest line's period.
 
 The fit is regularised least squares (a maximum a posteriori fit): with
 ``z = (p - p_0) / sigma`` the parameters in units of their prior spread about
-the design (the tolerance of a machine as built),
+the design (the tolerance of a machine as built), and ``r`` a record's weighted residual::
 
     minimise  sum |(H(p, f) - H_m(f)) / s(f)|^2  +  sum_records |r|^2  +  |z|^2,   |z_k| <= BOUND,
 

@@ -49,7 +49,7 @@ def safe_gains(uncertainty) -> np.ndarray:
 
 
 #: How many times its expected noise an error's power must exceed to be corrected in full (a shrunk step):
-#: on pure noise (|e|^2 / 2 sigma^2 exponential) 1 passes 47 % of the noise's norm, 3 passes 14 %; an error
+#: on pure noise (``|e|^2 / 2 sigma^2`` exponential) 1 passes 47 % of the noise's norm, 3 passes 14 %; an error
 #: 30 times its noise's power is corrected to 90 %.
 SHRINK = 3.0
 #: A step that leaves more than this fraction of the error has stalled.
@@ -142,10 +142,10 @@ class Correction:
     """One iteration step on a tone target."""
 
     drive: np.ndarray               #: (n, 6) the corrected drive
-    error_pct: np.ndarray           #: (tones, 6) |r - y| / |r| per tone and channel before the step, NaN where r = 0
+    error_pct: np.ndarray           #: (tones, 6) ``|r - y| / |r|`` per tone and channel before the step, NaN where r = 0
     max_error_pct: float            #: the largest vector error over tones and channels with a target [%]
     dropped_singular_values: int    #: how many the regularised inverse left out, over all tones
-    noise_floor_pct: float = 0.0    #: the measurement's noise on the worst-measured tone, one sigma over |r| [%]
+    noise_floor_pct: float = 0.0    #: the measurement's noise on the worst-measured tone, one sigma over ``|r|`` [%]
     step_phasors: np.ndarray | None = None  #: (tones, 6) the phasors added to the drive, B included
 
 
@@ -243,7 +243,7 @@ class SeriesCorrection:
     drive: np.ndarray               #: (n, 6) the corrected drive
     rms_error_pct: np.ndarray       #: (6,) RMS of r - y over the RMS of r per channel, in the band, before the step
     trac: np.ndarray                #: (6,) time response assurance criterion (r.y)^2 / (r.r y.y) per channel, in the band
-    error_spectrum: tuple           #: (frequencies (f,), |R - Y| amplitude spectrum (f, 6)) before the step
+    error_spectrum: tuple           #: (frequencies (f,), ``|R - Y|`` amplitude spectrum (f, 6)) before the step
     dropped_singular_values: int
 
     @property

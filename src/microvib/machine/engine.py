@@ -237,7 +237,7 @@ def run_drive_blocks(model: Simulator, blocks: Iterable[tuple[np.ndarray, np.nda
 
     Parameters
     ----------
-    blocks : iterable of (time (m,), forces (m, 6))
+    blocks : iterable of (times (m,), forces (m, 6))
         E.g. :meth:`microvib.files.SeriesReader.blocks`. [s], [N]
     samples_per_step : int
         As for :func:`run_drive`; at most ``SPLINE_HALO``.

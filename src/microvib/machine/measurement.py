@@ -98,13 +98,15 @@ class ContinuousFilter:
 
     Parameters
     ----------
-    sections : list (channels) of lists of (A, B, C)
+    sections : list (one per channel) of lists of (A, B, C)
         Each channel's filter as a series of sections; an empty list is a flat channel: the output is the
         input's value at the sample, just before any jump there (an ADC that shares the DAC's clock samples
         before the DAC's output has moved).
     step : float
         The sample interval [s].
 
+    Notes
+    -----
     The input is taken as linear between samples, from its value just after
     sample ``k`` to its value just before sample ``k + 1``
     (:class:`~microvib.mechanics.lti.DiscreteLTI`).
@@ -155,15 +157,15 @@ class MeasurementChain:
         6 (the wrench) or 8 (a force plate's channels).
     sample_rate : float
         The rate the chain is run at [Hz]: the ADC's, or a finer one for the analog part (the rig's).
-    sensitivity_error : ndarray (channels,)
+    sensitivity_error : ndarray (k,)
         Relative gain error per channel (0.01: reads 1 % high).
-    cross_talk : ndarray (channels, channels)
+    cross_talk : ndarray (k, k)
         Unit diagonal; off-diagonal ``C_ij``: channel ``i`` picks up ``C_ij`` of channel ``j``.
-    natural_frequency, damping_ratio : ndarray (channels,) or None
+    natural_frequency, damping_ratio : ndarray (k,) or None
         Second-order sensor dynamics [Hz], [-]; None: flat.
     mount_frequency, mount_damping_ratio : float or None
         The mount's resonance between machine and transducer [Hz], [-]; None: a rigid mount.
-    noise_density : ndarray (channels,)
+    noise_density : ndarray (k,)
         White noise at the ADC, one-sided amplitude density. [N/sqrt(Hz) or N m/sqrt(Hz)]
     anti_alias_hz : float or None
         Butterworth cut-off [Hz]; None: no filter.

@@ -378,7 +378,7 @@ def simulate_blocks(model: Simulator, blocks: Iterable[tuple[np.ndarray, np.ndar
 
     Parameters
     ----------
-    blocks : iterable of (time (m,), forces (m, 6))
+    blocks : iterable of (times (m,), forces (m, 6))
         Consecutive pieces of one uniformly sampled drive, e.g.
         :meth:`microvib.files.SeriesReader.blocks`. [s], [N]
     integrator, rtol, atol : str, float, float

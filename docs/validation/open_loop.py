@@ -1,7 +1,10 @@
-"""The README's open-loop table (python docs/open_loop_mismatch.py): Table 4 planned on the design, played on rigs.
-
-Each rig differs from the design as its row says; the measurement is ideal unless the row says otherwise.
+"""The open-loop mismatch (python docs/validation/open_loop.py OUT): Table 4 planned on the design, played on
+rigs that differ from it as each row says (the measurement ideal unless the row says otherwise); writes
+OUT/open_loop.md. This is the error that identification, calibration and iteration are to take away.
 """
+
+import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -11,6 +14,7 @@ from microvib.planning import plan_exact
 from microvib.machine.plate import ForcePlate
 from microvib.machine.rig import VirtualRig
 from microvib.disturbance.spectrum import compare_tones
+from microvib.machine.drive_path import DrivePath
 
 if __name__ == "__main__":
     design = load_model().simulator
@@ -36,8 +40,17 @@ if __name__ == "__main__":
              VirtualRig(joints.replace(**heavier), ForcePlate(0.12, 0.2, 0.045), force_gain=gains,
                         natural_frequency=3000.0, damping_ratio=0.05, noise_density=3e-5, anti_alias_hz=5000.0,
                         latency=1e-4, seed=1))]
+    rigs += [("the design, behind a smooth DAC 1 ms late", VirtualRig(design, path=DrivePath("none", 1e-3))),
+             ("the design, on a mount resonating at 250 Hz",
+              VirtualRig(design, mount_frequency=250.0, mount_damping_ratio=0.05))]
+    lines = ["| machine as built | largest amplitude error | largest phase error | largest leakage |",
+             "|---|---|---|---|"]
     for name, rig in rigs:
         run = rig.run(plan.time, plan.leg_forces)
         s = compare_tones(target, run.time, run.measured, ramp=0.1).summary()
-        print(f"| {name} | {s['max_difference_pct']:.3g} % | {s['max_phase_error_deg']:.3g} deg | "
-              f"{s['max_leakage_pct']:.3g} % |")
+        lines.append(f"| {name} | {s['max_difference_pct']:.3g} % | {s['max_phase_error_deg']:.3g}° | "
+                     f"{s['max_leakage_pct']:.3g} % |")
+    lines += ["", "Table 4 planned on the design, 0.6 s at 20 kHz with 0.1 s ramps, played on each rig (oversampling 4)."]
+    out = Path(sys.argv[1] if len(sys.argv) > 1 else ".")
+    (out / "open_loop.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))

@@ -1,0 +1,50 @@
+"""The gallery's examples and the README's Python example run as they stand (the docs build runs them too)."""
+
+import re
+import runpy
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted((ROOT / "docs" / "examples").glob("plot_*.py"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
+def test_a_gallery_example_runs(script, monkeypatch, tmp_path):
+    import matplotlib
+    matplotlib.use("Agg")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", [str(script)])
+    runpy.run_path(str(script), run_name="__main__")
+
+
+def test_the_gallery_has_its_examples():
+    assert len(EXAMPLES) >= 3
+
+
+@pytest.mark.slow
+def test_the_readmes_python_example_runs(monkeypatch):
+    """The README's loop example, from the repository's root (it names the example rig's path there)."""
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, "the README shows Python"
+    monkeypatch.chdir(ROOT)
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), {"__name__": "__readme__"})
+
+
+def test_the_old_import_paths_still_work():
+    """microvib 0.1's flat module paths answer with the modules at their new homes (the same objects)."""
+    import microvib.dynamics
+    import microvib.mechanics.dynamics
+    from microvib.config import load_model as old
+    from microvib.files import load_model as new
+    from microvib.rig import VirtualRig as OldRig
+    from microvib.machine.rig import VirtualRig as NewRig
+    assert microvib.dynamics is microvib.mechanics.dynamics and old is new and OldRig is NewRig
+    import microvib
+    for name in microvib.__all__:
+        assert getattr(microvib, name) is not None
