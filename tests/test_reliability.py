@@ -14,12 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from microvib.cli import app
 from microvib.files.model_file import default_model_text
 from microvib.files import read_drive, read_target, read_wrench
-from tests_helpers import model_with
+from tests_helpers import model_with, one_line_error, run
 
 HEADER = "frequency_hz,Fx,Fy,Fz,Mx,My,Mz\n"
 SHORT = ["--duration", "0.1", "--ramp", "0.02"]
@@ -34,22 +32,9 @@ phase = 0.0
 """
 
 
-def run(args):
-    return CliRunner().invoke(app, [str(a) for a in args])
-
-
 def snapshot(folder: Path) -> dict:
     """Every file under ``folder`` with its bytes."""
     return {p: p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-def one_line_error(result, *fragments):
-    assert result.exit_code == 2, result.output
-    lines = [line for line in result.output.splitlines() if line.startswith("error: ")]
-    assert len(lines) == 1 and "Traceback" not in result.output, result.output
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

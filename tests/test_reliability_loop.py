@@ -16,26 +16,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from typer.testing import CliRunner
 
-from microvib.cli import app
 from microvib.files.model_file import default_model_text, load_model
+from tests_helpers import one_line_error, run
 
 EXAMPLE_RIG = Path(__file__).resolve().parents[1] / "src" / "microvib" / "data" / "example_rig.toml"
 QUICK = ["--sample-rate", "5000", "--excitation-duration", "1.5", "--iterations", "1", "--duration", "0.3"]
-
-
-def run(args):
-    return CliRunner().invoke(app, [str(a) for a in args])
-
-
-def one_line_error(result, *fragments):
-    assert result.exit_code == 2, result.output
-    lines = [line for line in result.output.splitlines() if line.startswith("error: ")]
-    assert len(lines) == 1 and "Traceback" not in result.output, result.output
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,5 @@
 import numpy as np
+from typer.testing import CliRunner
 
 from microvib.files.model_file import default_model_text
 
@@ -31,3 +32,19 @@ def motion(seed, t, amplitude=LARGE):
 def time_derivative(f, t, h):
     """``d/dt f(t)`` by :data:`STENCIL` with step ``h``; ``f`` takes an array of times."""
     return sum(c * f(t + (k - 4) * h) for k, c in enumerate(STENCIL)) / h
+
+
+def run(args):
+    """The command line on ``args`` (paths and numbers as strings), in-process."""
+    from microvib.cli import app
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def one_line_error(result, *fragments):
+    """Exit status 2, exactly one line ``error: ...`` and no traceback; each fragment in that line."""
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.output.splitlines() if line.startswith("error: ")]
+    assert len(lines) == 1 and "Traceback" not in result.output, result.output
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    return lines[0]

@@ -275,10 +275,7 @@ def _selected_lines(design_rig, frf, band, excited):
     return f[keep], H[keep], se[keep]
 
 
-def calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, float] | None = None,
-              excited: tuple[float, float] | None = None, priors: dict | None = None, progress=None,
-              records=(), phasors=(), holds=None, fit_path: bool = True, max_iterations: int = 60,
-              warm_start=None) -> Calibration:
+def calibrate(design_rig, frf=None, **kwargs) -> Calibration:
     """Fit ``design_rig`` (a :class:`~microvib.machine.rig.VirtualRig`: the design, its path and its chain as declared)
     to what the machine measured.
 
@@ -312,7 +309,22 @@ def calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, fl
         Function evaluations of the final fit, at most (the Jacobian's are not counted).
     warm_start : Calibration, optional
         An earlier fit of the same design to start from (its path, resonances and parameters).
+
+    Notes
+    -----
+    BLAS runs on one thread here: the fit's matrices are small, and OpenBLAS's idle threads spin, which on a
+    machine shared with other work multiplies the CPU time the fit takes.
     """
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _calibrate(design_rig, frf, **kwargs)
+
+
+def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, float] | None = None,
+              excited: tuple[float, float] | None = None, priors: dict | None = None, progress=None,
+              records=(), phasors=(), holds=None, fit_path: bool = True, max_iterations: int = 60,
+              warm_start=None) -> Calibration:
+    """The fit itself (:func:`calibrate`, with BLAS on one thread)."""
     if frf is None and not records and not phasors:
         raise MicrovibError("nothing to calibrate to: give an identified response or played records")
     if frf is not None:
@@ -442,7 +454,7 @@ def calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, fl
     for other in starts[1:]:           # a fit that explains the data badly: the other start, the better kept
         if chi_square(shape, solution.x) <= 0.5 * MAX_REDUCED_CHI_SQUARE:
             break
-        again = fit(shape, other, max_iterations)
+        again = fit(shape, other, max(10, max_iterations // 2))
         if chi_square(shape, again.x) < chi_square(shape, solution.x):
             solution = again
     if f.size:

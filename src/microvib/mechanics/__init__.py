@@ -10,3 +10,11 @@
 * :mod:`.simulation`: forward dynamics in time, how a sampled drive is read between samples;
 * :mod:`.lti`: continuous linear systems integrated exactly between samples.
 """
+
+import os as _os
+
+# The compiled kernels' worker threads (GNU OpenMP under numba's "omp" layer) wait for work by spinning unless
+# told otherwise; on a machine shared with other work a spinning thread takes a core from someone who needs it
+# and a run costs several times its CPU time. Waiting passively costs a microsecond or two per parallel loop.
+# Set before numba starts its threads (a value the user set is kept).
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
