@@ -270,3 +270,35 @@ def test_config_show_prints_a_model_file_that_loads_back_as_the_same_model(tmp_p
 def test_version():
     r = run(["--version"])
     assert r.exit_code == 0 and r.stdout.startswith("microvib ")
+
+
+BAD_PLAYERS = {
+    "exits 3": "import sys; sys.exit(3)",
+    "writes nothing": "pass",
+    "writes garbage": "import sys; open(sys.argv[2], 'w').write('not, a, wrench')",
+    "writes NaN": ("import sys, numpy as np; t = np.loadtxt(sys.argv[1], delimiter=',', skiprows=1)[:, 0]; "
+                   "w = np.full((t.size, 6), np.nan); np.savetxt(sys.argv[2], np.column_stack([t, w]), "
+                   "delimiter=',', header='time,Fx,Fy,Fz,Mx,My,Mz', comments='')"),
+    "shifts the time": ("import sys, numpy as np; t = np.loadtxt(sys.argv[1], delimiter=',', skiprows=1)[:, 0]; "
+                        "np.savetxt(sys.argv[2], np.column_stack([t + 1e-3, np.zeros((t.size, 6))]), "
+                        "delimiter=',', header='time,Fx,Fy,Fz,Mx,My,Mz', comments='')"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_PLAYERS))
+def test_a_campaign_whose_player_misbehaves_says_how_and_leaves_nothing(tmp_path, kind):
+    script = tmp_path / "player.py"
+    script.write_text(BAD_PLAYERS[kind])
+    out = tmp_path / "c"
+    r = run(["campaign", "--out", out, "--player", f"{sys.executable} {script} {{drive}} {{measured}}", *QUICK])
+    line = one_line_error(r, "play 1")
+    assert "microvib-play-" not in line and "nothing was measured" in r.output and not out.exists()
+
+
+def test_a_campaign_whose_player_hangs_stops_at_its_timeout(tmp_path):
+    out = tmp_path / "c"
+    player = f"{sys.executable} -c 'import time; time.sleep(60)' {{drive}} {{measured}}"
+    started = time.perf_counter()
+    r = run(["campaign", "--out", out, "--player", player, "--player-timeout", "2", *QUICK])
+    one_line_error(r, "timeout of 2 s")
+    assert time.perf_counter() - started < 30 and not out.exists()
