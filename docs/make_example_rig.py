@@ -48,6 +48,8 @@ lower_com = {model.lower_com}
 lower_inertia = {model.lower_inertia}
 stiffness = {model.stiffness * 1.10:.1f}
 damping = 5.0
+max_force = 20.0          # each coil's peak force [N]
+max_stroke = 1.0e-3       # each leg's travel either way [m]
 
 [measurement]
 kind = "plate"

@@ -13,6 +13,7 @@
 """
 
 from .drive import PLANNERS, write_planned_drive
+from .envelope_table import ENVELOPE_COLUMNS, write_envelope
 from .frf import read_frf
 from .measurement_table import MEASUREMENT_KEYS, rig_from_table
 from .model_file import (SCHEMA, LoadedModel, declared_path, default_model_text, describe, load_model, model_file_text,
@@ -30,6 +31,7 @@ from .textfile import read_text
 from .wheel_file import default_wheel_path, load_wheel
 
 __all__ = [
+    "ENVELOPE_COLUMNS", "write_envelope",
     "BUILTIN_TARGET", "COMMAND_COLUMNS", "LEG_COLUMNS", "MEASUREMENT_KEYS", "PLANNERS", "SCHEMA", "SERIES_BLOCK",
     "TARGET_KINDS", "TOLERANCE_KEYS", "UNIFORM_RTOL", "LoadedModel", "LoadedRig", "SeriesReader", "SeriesWriter",
     "atomic_output", "check_outputs", "compared_target", "declared_chain", "declared_path", "default_model_text",
