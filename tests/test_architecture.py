@@ -24,7 +24,7 @@ LAYERS = [
     {"loop"},               # identification, calibration, iteration, the closed loop
     {"files"},              # every file kind, players
     {"report"},             # reports and figures
-    {"campaign", "bench"},  # the loop with its files; benchmarks
+    {"campaign", "bench", "study"},  # the loop with its files; benchmarks; studies of many machines
     {"cli"},                # the command line
 ]
 CORE = set().union(*LAYERS[:6])

@@ -75,7 +75,8 @@ def envelope(out: Path = typer.Option(..., "--out", dir_okay=False,
     if plot is not None:
         from ..report.envelope_plot import envelope_figure
         from ..report.plots import png_bytes
-        write_bytes(plot, png_bytes(envelope_figure(env, content, margin, title=f"envelope of {Path(loaded.source).name}")))
+        figure = envelope_figure(env, content, margin, title=f"envelope of {Path(loaded.source).name}")
+        write_bytes(plot, png_bytes(figure))
     typer.echo(f"Envelope of {loaded.source}, {lo:g}-{hi:g} Hz; limits: "
                + ", ".join(f"{k} {v:g} {dict(force='N', stroke='m', current='A', voltage='V')[k]}"
                            for k, v in limits.items()))
@@ -92,3 +93,86 @@ def envelope(out: Path = typer.Option(..., "--out", dir_okay=False,
                        f"({ratio:.3g} times the line)")
         typer.echo(margin.describe())
     typer.echo(f"wrote {out}" + (f" and {plot}" if plot is not None else ""))
+
+
+@app.command(short_help="Many machines, drawn from tolerances or swept, each evaluated, on Dask.")
+@user_errors
+def study(out: Path = typer.Option(..., "--out", file_okay=False, help="Study folder: results.csv, report.html, "
+                                                                       "study.json (new, empty, or this study's)."),
+          config: Optional[Path] = typer.Option(None, "--config", dir_okay=False,
+                                                help="The design's model file; the paper's simulator when omitted."),
+          tolerances: Optional[Path] = typer.Option(None, "--tolerances", dir_okay=False,
+                                                    help="Tolerance file: the machines are rig draw's seeds 0 .. N-1."),
+          samples: Optional[int] = typer.Option(None, "--samples", help="N, the machines drawn from --tolerances."),
+          sweep: list[str] = typer.Option([], "--sweep", metavar="KEY=LO:HI:N",
+                                          help="Sweep a design key (geometry.height=0.2:0.24:5); repeat for a grid."),
+          target: Optional[Path] = TargetOption,
+          evaluate: str = typer.Option("open-loop", "--evaluate", metavar="[open-loop|campaign|modes|envelope]",
+                                       help="What each machine gives: the design's plan played open loop "
+                                            "(compare's figures), a campaign (plays, final error), its modes or "
+                                            "its envelope."),
+          scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS",
+                                                  help="A Dask scheduler (tcp://host:8786); a local cluster when "
+                                                       "omitted."),
+          workers: Optional[int] = typer.Option(None, "--workers", help="The local cluster's worker processes "
+                                                "(one per core when omitted); 0 evaluates here, without Dask."),
+          budget: list[str] = typer.Option([], "--budget", metavar="FIGURE<=VALUE",
+                                           help="A budget the report counts machines within "
+                                                "(max_difference_pct<=0.5, plays<=3); repeat for several."),
+          sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="The drive's sample rate [Hz]."),
+          duration: float = typer.Option(1.0, "--duration", help="The open-loop drive's length, ramps included "
+                                                                  "[s] (as plan's)."),
+          ramp: float = typer.Option(0.1, "--ramp", help="The open-loop drive's ramp [s]."),
+          iterations: int = typer.Option(5, "--iterations", help="Campaign: plays at most."),
+          tolerance: float = typer.Option(0.1, "--tolerance", help="Campaign: the amplitude (tones) or RMS (series) "
+                                                                   "error to reach [%]."),
+          band: tuple[float, float] = typer.Option((1.0, 2000.0), "--band", metavar="LO HI",
+                                                   help="Envelope: frequencies LO HI [Hz]."),
+          points: int = typer.Option(200, "--points", help="Envelope: frequencies in the band.")):
+    """A study: many machines, each evaluated, on Dask; how precisely the machine must be built.
+
+    The machines are drawn from a tolerance file (rig draw's seeds 0 .. N-1) or swept over design keys (a
+    grid). Each is evaluated as the commands would by hand: open-loop (the design's drive, written to
+    OUT/drive.csv as plan writes it, played as rig run plays it, compared as compare --json compares it),
+    campaign, modes or envelope. Each machine's row goes into OUT/results.csv as it finishes; a rerun of the
+    same command goes on from there, and a machine whose worker died is run again. At the end the table is
+    written in the machines' order (the same bytes for any number of workers) and OUT/report.html shows each
+    figure's distribution (P50/P95/P99), the fraction within each --budget, the tolerances ranked by how
+    much they drive each figure, and the figures against swept keys.
+
+    Examples:
+
+    \b
+      microvib study --tolerances src/microvib/data/example_tolerances.toml --samples 200 \\
+          --budget "max_difference_pct<=5" --out study
+      microvib study --sweep legs.stiffness=1.2e4:2.0e4:9 --evaluate modes --out sweep
+    """
+    from ..loop.results import LoopSettings
+    from ..study import run
+
+    if evaluate == "campaign":
+        import math
+        if not (tolerance > 0 and math.isfinite(tolerance)):
+            raise MicrovibError(f"--tolerance must be positive, got {tolerance!r}")
+    settings = LoopSettings(sample_rate=sample_rate, iterations=iterations, tolerance_pct=tolerance,
+                            excitation_band=(2.0, min(1000.0, 0.2 * sample_rate)))
+    try:
+        table = run(out, config=config, tolerances=tolerances, samples=samples, sweep=sweep, target=target,
+                    evaluate_as=evaluate, scheduler=scheduler, workers=workers, budgets=budget,
+                    sample_rate=sample_rate, duration=duration, ramp=ramp, settings=settings, band=band,
+                    points=points)
+    except KeyboardInterrupt:
+        raise
+    evaluated = table.attrs["evaluated"]
+    failed = int(table["error"].notna().sum())
+    typer.echo(f"{len(table)} machines ({evaluated} evaluated now, {len(table) - evaluated} kept from before) in "
+               f"{table.attrs['wall_s']:.1f} s" + (f"; {failed} could not be evaluated (see the error column)"
+                                                   if failed else ""))
+    from ..study.summary import distribution, numeric
+    from ..study.evaluate import figure_names
+    for name in figure_names(evaluate, "tones" if "max_difference_pct" in table else "series"):
+        if name in table:
+            d = distribution(numeric(table, name))
+            if d.get("count"):
+                typer.echo(f"  {name}: P50 {d['p50']:.4g}, P95 {d['p95']:.4g}, P99 {d['p99']:.4g}")
+    typer.echo(f"wrote {Path(out) / 'results.csv'} and {Path(out) / 'report.html'}")

@@ -81,7 +81,6 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
       microvib rig run --rig src/microvib/data/example_rig.toml --drive drive.csv --out meas.csv
     """
     import contextlib
-    import dataclasses
     import hashlib
 
     from ..files.rig_file import load_rig
@@ -95,8 +94,7 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
     drive_sha = hashlib.sha256(drive.read_bytes()).hexdigest()
     # hardware's noise differs from play to play: the noise is drawn from the rig's seed and the drive's hash,
     # so the same drive on the same rig gives the same bytes and another drive other noise
-    rig = dataclasses.replace(loaded.rig, seed=int(hashlib.sha256(f"{loaded.rig.seed}:{drive_sha}".encode())
-                                                   .hexdigest()[:15], 16))
+    rig = loaded.rig.for_drive(drive_sha)
     if raw is not None and rig.plate is None:
         raise RequestError("raw", "this rig measures the wrench itself (no [measurement.plate]): no raw channels")
     reader = SeriesReader(drive, drive_columns(rig.machine))

@@ -22,7 +22,8 @@ from .output import atomic_output, check_outputs, same_file, write_bytes, write_
 from .plate_file import load_plate, plate_from_dict
 from .provenance import (BUILTIN_TARGET, compared_target, read_played, read_sidecar, sidecar, target_provenance,
                          wrench_provenance, wrench_provenance_chain)
-from .rig_file import TOLERANCE_KEYS, LoadedRig, declared_chain, draw_rig_text, load_rig, model_rig, read_tolerances
+from .rig_file import (DRAWN, TOLERANCE_KEYS, DrawnRig, LoadedRig, declared_chain, draw_rig, draw_rig_text, load_rig,
+                       load_rig_text, model_rig, read_tolerances)
 from .series import (COMMAND_COLUMNS, LEG_COLUMNS, SERIES_BLOCK, UNIFORM_RTOL, SeriesReader, SeriesWriter,
                      drive_columns, read_drive, read_wrench, write_columns, write_drive_stream)
 from .targets import (TARGET_KINDS, default_target, read_sampled_target, read_target, read_tone_table, target_kind,
@@ -31,7 +32,7 @@ from .textfile import read_text
 from .wheel_file import default_wheel_path, load_wheel
 
 __all__ = [
-    "ENVELOPE_COLUMNS", "write_envelope",
+    "DRAWN", "DrawnRig", "ENVELOPE_COLUMNS", "draw_rig", "load_rig_text", "write_envelope",
     "BUILTIN_TARGET", "COMMAND_COLUMNS", "LEG_COLUMNS", "MEASUREMENT_KEYS", "PLANNERS", "SCHEMA", "SERIES_BLOCK",
     "TARGET_KINDS", "TOLERANCE_KEYS", "UNIFORM_RTOL", "LoadedModel", "LoadedRig", "SeriesReader", "SeriesWriter",
     "atomic_output", "check_outputs", "compared_target", "declared_chain", "declared_path", "default_model_text",

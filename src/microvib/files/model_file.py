@@ -126,9 +126,17 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     return _load_model_and_rig(path)[0]
 
 
-def _load_model_and_rig(path):
-    """The model of a file and, for its ``[measurement]`` table (checked here), its rig (None without one)."""
-    if path is None:
+def load_model_text(text: str, source: str) -> LoadedModel:
+    """:func:`load_model` of a model file's ``text``, told as ``source`` in errors."""
+    return _load_model_and_rig(None, text, source)[0]
+
+
+def _load_model_and_rig(path, text: str | None = None, source: str | None = None):
+    """The model of a file (or of ``text``, told as ``source``) and, for its ``[measurement]`` table (checked
+    here), its rig (None without one)."""
+    if text is not None:
+        source = source or "model text"
+    elif path is None:
         source, text = "built-in default model", default_model_text()
     else:
         source = str(path)

@@ -29,7 +29,15 @@ def load_rig(path) -> LoadedRig:
     Without ``[measurement]`` the rig measures ideally (the wrench itself, no
     noise, no delay). Errors name the file and the key.
     """
-    loaded, rig = _load_model_and_rig(path)
+    return _rig_of(*_load_model_and_rig(path))
+
+
+def load_rig_text(text: str, source: str) -> LoadedRig:
+    """:func:`load_rig` of a rig file's ``text`` (what ``rig draw`` would write), told as ``source``."""
+    return _rig_of(*_load_model_and_rig(None, text, source))
+
+
+def _rig_of(loaded, rig) -> LoadedRig:
     if rig is None:                      # no [measurement]: the ideal transducer
         rig = rig_from_table(loaded.simulator, {}, drive_path_from_table(loaded.values.get("drive", {})))
     return LoadedRig(loaded, rig)
@@ -88,8 +96,42 @@ def declared_chain(table: dict) -> dict:
     return {k: v for k, v in table.items() if k not in ("sensitivity", "cross_talk", "output_matrix")}
 
 
+@dataclass(frozen=True)
+class DrawnRig:
+    """A machine drawn from a design and tolerances: its rig file's text and what was drawn.
+
+    ``drawn`` holds one number per tolerance the file sets (:data:`DRAWN`), how far this machine is off in
+    it, for a study to rank the tolerances by."""
+
+    text: str
+    drawn: dict
+
+
+#: tolerance key -> (the drawn figure's name, what it is): one number per machine for each tolerance.
+DRAWN = {
+    "joint_position": ("leg_length_error_rms_m", "RMS over the legs of the nominal leg length's change [m]"),
+    "platform_mass": ("platform_mass_rel", "relative change of the platform's mass"),
+    "platform_inertia": ("platform_inertia_rel_rms", "RMS relative change of the principal inertias"),
+    "leg_mass": ("leg_mass_rel", "relative change of the legs' masses"),
+    "stiffness": ("stiffness_rel", "relative change of the membranes' stiffness"),
+    "damping": ("damping_added_n_s_per_m", "damping added [N s/m]"),
+    "force_gain": ("force_gain_rel_rms", "RMS over the legs of the force gain's (force constant's) error"),
+    "sensitivity": ("sensitivity_rel_rms", "RMS over the channels of the sensitivity error"),
+    "cross_talk": ("cross_talk_rms", "RMS of the drawn cross talk"),
+    "platform_com": ("platform_com_shift_z_m", "the centroid's shift along z [m]"),
+    "natural_frequency": ("natural_frequency_rel", "relative change of the sensor resonance"),
+    "damping_ratio": ("damping_ratio_rel", "relative change of the sensor resonance's damping"),
+}
+
+
 def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
-    """A rig file (TOML text) for a machine drawn at random from ``design`` and a tolerance file.
+    """A rig file (TOML text) for a machine drawn at random from ``design`` and a tolerance file
+    (:func:`draw_rig`'s text)."""
+    return draw_rig(design, tolerances_path, seed).text
+
+
+def draw_rig(design: LoadedModel, tolerances_path, seed: int) -> DrawnRig:
+    """A machine drawn at random from ``design`` and a tolerance file: its rig file and what was drawn.
 
     The tolerance file has a ``[tolerances]`` table (:data:`TOLERANCE_KEYS`) and
     optionally a ``[measurement]`` table, copied into the rig with the drawn
@@ -119,6 +161,7 @@ def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
     else:
         raise ModelError("tolerances.platform_inertia", "no drawn inertia keeps the triangle inequality", source)
     inertia = axes @ np.diag(drawn) @ axes.T
+    inertia_rel = drawn / principal - 1
     leg = 1 + spread("leg_mass")
     gains = 1 + spread("force_gain", 6)
     measurement = dict(values.get("measurement", {}))
@@ -137,9 +180,9 @@ def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
         com = com + t["platform_com"] * d / np.linalg.norm(d)
     if "cross_talk" in t:
         given = np.asarray(measurement.get("cross_talk", np.eye(channels)), dtype=float)
-        drawn = rng.uniform(-1, 1, (channels, channels)) * t["cross_talk"]
-        np.fill_diagonal(drawn, 0.0)
-        measurement["cross_talk"] = (given + drawn).tolist()
+        talk = rng.uniform(-1, 1, (channels, channels)) * t["cross_talk"]
+        np.fill_diagonal(talk, 0.0)
+        measurement["cross_talk"] = (given + talk).tolist()
     for key in ("natural_frequency", "damping_ratio"):
         if key in t:
             if key not in measurement:
@@ -158,5 +201,16 @@ def draw_rig_text(design: LoadedModel, tolerances_path, seed: int) -> str:
     except ModelError as exc:
         raise ModelError("tolerances", f"the drawn machine is not a valid model ({exc}): tolerances too wide?",
                          source) from None
-    return model_file_text(drawn_machine, f"A machine as built, drawn from {design.source} and {source} with seed "
+    text = model_file_text(drawn_machine, f"A machine as built, drawn from {design.source} and {source} with seed "
                                           f"{seed}.", measurement)
+    rms = lambda a: float(np.sqrt(np.mean(np.square(a))))  # noqa: E731
+    figures = {"joint_position": rms(drawn_machine.nominal_leg_lengths - sim.nominal_leg_lengths),
+               "platform_mass": platform_mass / sim.platform_mass - 1, "platform_inertia": rms(inertia_rel),
+               "leg_mass": leg - 1, "stiffness": stiffness / sim.stiffness - 1, "damping": damping - sim.damping,
+               "force_gain": rms(gains - 1), "sensitivity": rms(sensitivity),
+               "cross_talk": rms(talk) if "cross_talk" in t else 0.0,
+               "platform_com": float(com[2] - sim.platform_com[2])}
+    for key in ("natural_frequency", "damping_ratio"):
+        if key in t:
+            figures[key] = measurement[key] / float(values["measurement"][key]) - 1
+    return DrawnRig(text, {DRAWN[k][0]: float(figures[k]) for k in DRAWN if k in t})

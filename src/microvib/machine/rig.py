@@ -262,6 +262,15 @@ class VirtualRig:
                                    latency=self.latency, seed=self.seed)
         return analog, digital
 
+    def for_drive(self, digest: str) -> "VirtualRig":
+        """This rig as it plays the drive whose SHA-256 is ``digest``: its noise drawn from the rig's seed and
+        the drive's, so that the same drive gives the same bytes and another drive other noise, as on
+        hardware (``rig run`` hashes the drive file, :class:`RigPlayer` the drive's samples)."""
+        import dataclasses
+        import hashlib
+        return dataclasses.replace(self, seed=int(hashlib.sha256(f"{self.seed}:{digest}".encode()).hexdigest()[:15],
+                                                  16))
+
     def play(self, time: np.ndarray, drive: np.ndarray) -> np.ndarray:
         """The measured wrench (n, 6) for a drive of leg forces (n, 6) at uniform ``time`` (:class:`Player`)."""
         return self.run(time, drive).measured
@@ -363,8 +372,6 @@ class RigPlayer:
         self.rig = rig
 
     def play(self, time, drive):
-        import dataclasses
         import hashlib
         digest = hashlib.sha256(np.ascontiguousarray(drive, dtype=float).tobytes()).hexdigest()
-        seed = int(hashlib.sha256(f"{self.rig.seed}:{digest}".encode()).hexdigest()[:15], 16)
-        return dataclasses.replace(self.rig, seed=seed).play(time, drive)
+        return self.rig.for_drive(digest).play(time, drive)

@@ -1,0 +1,330 @@
+"""Running a study: the machines on a Dask cluster, one row per machine streamed into ``results.csv``.
+
+A study folder holds ``study.json`` (what study it is: a rerun of the same study goes on from what is there,
+another study is refused), ``drive.csv`` and its sidecar (open-loop: the design's plan every machine plays),
+``results.csv`` and, at the end, ``report.html``. Rows are appended as machines finish, in the order they
+finish; a row half written when the study was killed is dropped on the rerun, and that machine evaluated
+again. At the end the table is written again in the machines' order, so the same study gives the same bytes
+for any number of workers and any order of finishing.
+
+The cluster is a ``dask.distributed.LocalCluster`` over this machine's cores (one single-threaded worker
+process per core), or any scheduler's address (``tcp://host:8786``). A worker that dies takes its running
+machines with it; the scheduler gives them to another worker (``distributed.scheduler.allowed-failures``
+times), so no machine is lost. ``workers=0`` evaluates the machines here, one after the other, without Dask.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import time as _time
+from pathlib import Path
+
+from ..errors import MicrovibError, RequestError
+from ..files import atomic_output, read_tolerances, write_json
+from .evaluate import EVALUATIONS, Context, evaluate, figure_names
+from .machines import Sweep, drawn_machines, parse_sweep, swept_machines
+
+MARKER = "study.json"
+RESULTS = "results.csv"
+#: Each worker is one process on one thread: the compiled kernels and BLAS must not spread over the cores the
+#: other workers use.
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"}
+
+
+def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=(), target=None,
+        evaluate_as: str = "open-loop", scheduler: str | None = None, workers: int | None = None,
+        budgets=(), sample_rate: float = 20_000.0, duration: float = 1.0, ramp: float = 0.1,
+        settings=None, band=(1.0, 2000.0), points: int = 200, progress=None):
+    """Run a study into the folder ``out``; return its table (a pandas DataFrame, one row per machine).
+
+    Parameters
+    ----------
+    config : path, optional
+        The design's model file (the paper's simulator when None).
+    tolerances, samples : path, int
+        Machines drawn as ``rig draw --tolerances TOL --seed i`` for ``i`` in 0 .. samples-1; or
+    sweep : sequence of :class:`Sweep` or ``"KEY=LO:HI:N"``
+        the design with each combination of the swept keys' values, measured by its own ``[measurement]``.
+    target : path, optional
+        Tone table, time series or wheel (Table 4 when None).
+    evaluate_as : {"open-loop", "campaign", "modes", "envelope"}
+        :mod:`microvib.study.evaluate`.
+    scheduler : str, optional
+        A Dask scheduler's address; a LocalCluster of ``workers`` processes when None.
+    workers : int, optional
+        The LocalCluster's workers (this machine's cores when None); 0: here, without Dask.
+    budgets : sequence of str
+        ``FIGURE<=VALUE`` or ``FIGURE>=VALUE``, for the report's fraction within budget.
+    sample_rate, duration, ramp : float
+        The open-loop drive's plan (as ``plan``'s options), and the envelope's target margin.
+    settings : LoopSettings, optional
+        The campaign's.
+    band, points
+        The envelope's frequencies.
+    progress : callable, optional
+        ``progress(done, total)`` after each machine; a tqdm bar on a terminal when None.
+    """
+    from ..files import read_target, target_sha256
+    from ..files.model_file import load_model
+    from .summary import parse_budget, write_report
+
+    if evaluate_as not in EVALUATIONS:
+        raise RequestError("evaluate", f"must be one of {', '.join(EVALUATIONS)}, got {evaluate_as!r}")
+    sweeps = [s if isinstance(s, Sweep) else parse_sweep(s) for s in sweep]
+    if bool(sweeps) == (tolerances is not None):
+        raise RequestError("tolerances", "give --tolerances with --samples, or --sweep, not both or neither")
+    if tolerances is not None and samples is None:
+        raise RequestError("samples", "--tolerances needs --samples N: the machines drawn with seeds 0 .. N-1")
+    if tolerances is None and samples is not None:
+        raise RequestError("samples", "--samples counts machines drawn from --tolerances; a sweep has its own")
+    if workers is not None and not (isinstance(workers, int) and workers >= 0):
+        raise RequestError("workers", f"must be a whole number >= 0, got {workers!r}")
+    if scheduler is not None and workers is not None:
+        raise RequestError("workers", "a scheduler's cluster has its own workers: give --scheduler or --workers")
+    budgets = [parse_budget(b) for b in budgets]
+    design = load_model(config)
+    tgt = read_target(target, design.simulator.mount_point)
+    from ..disturbance.targets import ToneTable
+    target_kind = "tones" if isinstance(tgt, ToneTable) else "series"
+    if evaluate_as == "envelope" and target is None:
+        tgt = None                                  # the envelope alone unless a target is asked for
+    from ..loop.results import LoopSettings
+    settings = settings or LoopSettings()
+    if evaluate_as == "campaign":
+        settings.check()
+    machines = (drawn_machines(design, tolerances, samples) if tolerances is not None
+                else swept_machines(design, sweeps))
+    key_columns = list(machines[0].key)
+    drawn_columns = list(machines[0].drawn)
+    figures = figure_names(evaluate_as, target_kind)
+    for name, _, _ in budgets:
+        if name not in figures:
+            raise RequestError("budget", f"{name!r} is not a figure of this study; its figures are "
+                                         f"{', '.join(figures)}")
+    columns = ["machine", *key_columns, *drawn_columns, *figures, "error"]
+
+    folder = StudyFolder(Path(out))
+    identity = {"design_sha256": design.sha256,
+                "tolerances_sha256": None if tolerances is None else _file_sha(tolerances),
+                "sweep": [dataclasses.asdict(s) for s in sweeps], "target_sha256": target_sha256(target),
+                "evaluate": evaluate_as, "columns": columns,
+                "plan": {"sample_rate": sample_rate, "duration": duration, "ramp": ramp},
+                "settings": json.loads(json.dumps(dataclasses.asdict(settings), default=list))
+                if evaluate_as == "campaign" else None,
+                "envelope": {"band": list(band), "points": points} if evaluate_as == "envelope" else None}
+    folder.start(identity, design.source)
+    context = _context(folder, design, config, tgt, target, evaluate_as, tolerances, settings, band, points,
+                       sample_rate, duration, ramp)
+    done = folder.rows(columns)
+    pending = [m for m in machines if m.index not in done]
+    total = len(machines)
+    started = _time.perf_counter()
+    with _Progress(progress, total, len(machines) - len(pending)) as tell, folder.appender(columns) as append:
+        def finished(machine, figures_of):
+            row = {"machine": machine.index, **machine.key, **machine.drawn, **figures_of}
+            done[machine.index] = row
+            append(row)
+            tell()
+        if pending:
+            _evaluate_all(pending, context, scheduler, workers, finished)
+    wall = _time.perf_counter() - started
+    rows = [done[m.index] for m in machines]
+    folder.write_rows(columns, rows)
+    import pandas as pd
+    table = pd.read_csv(folder.path / RESULTS)
+    write_report(folder.path / "report.html", table, {**identity, "design": design.source}, key_columns,
+                 drawn_columns, figures, budgets)
+    folder.ran({"machines": total, "evaluated": len(pending), "wall_s": wall,
+                "workers": "here" if workers == 0 else (scheduler or (workers or os.cpu_count()))})
+    table.attrs.update(evaluated=len(pending), wall_s=wall, folder=str(folder.path))
+    return table
+
+
+def _file_sha(path) -> str:
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise MicrovibError(f"{path}: cannot read: {exc.strerror or exc}") from None
+
+
+def _context(folder, design, config, tgt, target_path, evaluate_as, tolerances, settings, band, points,
+             sample_rate, duration, ramp) -> Context:
+    """What every machine shares; for open loop, the design's drive written (``plan``) and read back as
+    ``rig run`` reads it."""
+    if evaluate_as == "open-loop":
+        from ..files import SeriesReader, drive_columns, write_planned_drive
+        from ..files.model_file import declared_path
+        drive = folder.path / "drive.csv"
+        write_planned_drive(drive, design, tgt, target_path=target_path, sample_rate=sample_rate,
+                            duration=duration, ramp=ramp, drive_path=declared_path(design))
+        blocks = list(SeriesReader(drive, drive_columns(design.simulator)).blocks())
+        return Context(evaluate_as, tgt, ramp, blocks, hashlib.sha256(drive.read_bytes()).hexdigest())
+    if evaluate_as == "campaign":
+        from ..files.rig_file import declared_chain
+        chain = design.values.get("measurement")
+        if chain is None and tolerances is not None:
+            chain = declared_chain(read_tolerances(tolerances)[1].get("measurement", {}))
+        return Context(evaluate_as, tgt, settings.ramp, design_text=design.text, design_source=design.source,
+                       chain_table=chain or {}, settings=settings)
+    if evaluate_as == "envelope":
+        if not (0 < band[0] < band[1] and math.isfinite(band[1])):
+            raise RequestError("band", f"must be 0 < LO < HI, got {band[0]:g} {band[1]:g}")
+        if points < 2:
+            raise RequestError("points", f"must be at least 2, got {points}")
+        return Context(evaluate_as, tgt, band=tuple(band), points=points,
+                       plan={"sample_rate": sample_rate, "duration": duration, "ramp": ramp})
+    return Context(evaluate_as)
+
+
+def _evaluate_all(machines, context, scheduler, workers, finished) -> None:
+    """Evaluate ``machines``, calling ``finished(machine, figures)`` as each comes back (any order)."""
+    if workers == 0:
+        for machine in machines:
+            finished(machine, evaluate(machine, context))
+        return
+    try:
+        from distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise MicrovibError("a study runs on Dask: pip install \"microvib[study]\" (dask[distributed], pandas), "
+                            "or give workers=0 (--workers 0) to evaluate here, one machine after another") from None
+    import contextlib
+    with contextlib.ExitStack() as stack:
+        if scheduler is None:
+            cluster = stack.enter_context(LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1,
+                                                       processes=True, dashboard_address=None, env=WORKER_ENV))
+            client = stack.enter_context(Client(cluster))
+        else:
+            try:
+                client = stack.enter_context(Client(scheduler, timeout="30s"))
+            except OSError as exc:
+                raise RequestError("scheduler", f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+        shared = client.scatter(context, broadcast=True)
+        token = hashlib.sha256(str(_time.time_ns()).encode()).hexdigest()[:8]
+        futures = {client.submit(evaluate, m, shared, key=f"machine-{m.index}-{token}", pure=False): m
+                   for m in machines}
+        for future in as_completed(futures):
+            finished(futures[future], future.result())
+
+
+class _Progress:
+    """``tell()`` after each machine: the caller's ``progress(done, total)``, else a tqdm bar on a terminal."""
+
+    def __init__(self, progress, total, done):
+        self.progress, self.total, self.done, self.bar = progress, total, done, None
+
+    def __enter__(self):
+        if self.progress is None:
+            from tqdm import tqdm
+            self.bar = tqdm(total=self.total, initial=self.done, desc="study", unit="machine", disable=None,
+                            leave=False)
+        return self
+
+    def __call__(self):
+        self.done += 1
+        if self.bar is not None:
+            self.bar.update(1)
+        else:
+            self.progress(self.done, self.total)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+
+
+class StudyFolder:
+    """A study's folder: refuses one that holds anything else, goes on from a study's own rows."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        if path.exists() and not path.is_dir():
+            raise RequestError("out", f"{path} is a file; a study writes a folder")
+
+    def start(self, identity: dict, design: str) -> None:
+        marker = self.path / MARKER
+        if marker.exists():
+            try:
+                held = json.loads(marker.read_text())
+            except (OSError, ValueError) as exc:
+                raise RequestError("out", f"{marker} cannot be read ({exc}); use another folder") from None
+            if held.get("identity") != identity:
+                changed = sorted(k for k in identity if held.get("identity", {}).get(k) != identity[k])
+                raise RequestError("out", f"{self.path} holds another study (it differs in {', '.join(changed)}); "
+                                          "use another folder")
+            self.record = held
+            return
+        if self.path.exists() and any(self.path.iterdir()):
+            raise RequestError("out", f"{self.path} is not empty and holds no study; use a new or empty folder")
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.record = {"kind": "microvib study", "design": design, "identity": identity, "runs": []}
+        write_json(marker, self.record)
+
+    def rows(self, columns) -> dict:
+        """The rows already in ``results.csv`` (a row cut short, or from other columns, dropped), by machine."""
+        path = self.path / RESULTS
+        if not path.exists():
+            return {}
+        text = path.read_text()
+        lines = text.splitlines(keepends=True)
+        if lines and not lines[-1].endswith("\n"):
+            lines = lines[:-1]                    # the row being written when the study was killed
+        reader = csv.reader(io.StringIO("".join(lines)))
+        header = next(reader, None)
+        if header != columns:
+            return {}
+        kept = {}
+        for row in reader:
+            if len(row) == len(columns) and row[0].isdigit():
+                kept[int(row[0])] = dict(zip(columns, row))
+        self.write_rows(columns, [kept[k] for k in sorted(kept)])
+        return kept
+
+    def appender(self, columns):
+        import contextlib
+        path = self.path / RESULTS
+
+        @contextlib.contextmanager
+        def opened():
+            new = not path.exists()
+            with open(path, "a", newline="") as fh:
+                writer = csv.writer(fh, lineterminator="\n")
+                if new:
+                    writer.writerow(columns)
+
+                def append(row):
+                    writer.writerow([_cell(row.get(c)) for c in columns])
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                yield append
+        return opened()
+
+    def write_rows(self, columns, rows) -> None:
+        with atomic_output(self.path / RESULTS) as fh:
+            writer = csv.writer(fh, lineterminator="\n")
+            writer.writerow(columns)
+            for row in rows:
+                writer.writerow([_cell(row.get(c)) for c in columns])
+
+    def ran(self, run_record: dict) -> None:
+        self.record["runs"].append(run_record)
+        write_json(self.path / MARKER, self.record)
+
+
+def _cell(value) -> str:
+    """A table cell: floats in full (repr), booleans as true/false, nothing as empty."""
+    import numpy as np
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (float, np.floating)):
+        return "" if math.isnan(value) else repr(float(value))
+    if isinstance(value, np.integer):
+        return str(int(value))
+    return str(value)

@@ -1,0 +1,123 @@
+"""Studies: the same table for any number of workers, equal to the commands by hand, resumable, no machine
+lost to a killed worker; sweeps; the report; clear errors."""
+
+import json
+import os
+import signal
+from importlib.resources import files
+
+import numpy as np
+import pytest
+
+from microvib.study import run
+from tests_helpers import one_line_error, run as cli
+
+pytest.importorskip("distributed")
+DATA = files("microvib") / "data"
+TOL = str(DATA / "example_tolerances.toml")
+
+
+def test_any_number_of_workers_gives_the_same_table_and_the_commands_by_hand_the_same_figures(tmp_path):
+    here = run(tmp_path / "here", tolerances=TOL, samples=3, workers=0, progress=lambda d, t: None)
+    dask = run(tmp_path / "dask", tolerances=TOL, samples=3, workers=2, progress=lambda d, t: None)
+    assert (tmp_path / "here" / "results.csv").read_bytes() == (tmp_path / "dask" / "results.csv").read_bytes()
+    assert list(here["seed"]) == [0, 1, 2] and here["error"].isna().all()
+    # machine 2 by hand: rig draw, plan, rig run, compare --json
+    rig, drive, wrench = tmp_path / "rig.toml", tmp_path / "drive.csv", tmp_path / "wrench.csv"
+    for args in (["rig", "draw", "--tolerances", TOL, "--seed", 2, "--out", rig], ["plan", "--out", drive],
+                 ["rig", "run", "--rig", rig, "--drive", drive, "--out", wrench]):
+        r = cli(args)
+        assert r.exit_code == 0, r.output
+    assert drive.read_bytes() == (tmp_path / "dask" / "drive.csv").read_bytes()
+    r = cli(["compare", "--wrench", wrench, "--json"])
+    by_hand = json.loads(r.output)
+    for name in ("max_difference_pct", "max_phase_error_deg", "max_leakage_pct", "max_vector_error_pct"):
+        assert dask[name][2] == by_hand[name], name
+    # what was drawn is what rig draw drew
+    from microvib.files import draw_rig, load_model
+    drawn = draw_rig(load_model(), TOL, 2)
+    assert drawn.text == rig.read_text()
+    assert dask["stiffness_rel"][2] == drawn.drawn["stiffness_rel"]
+
+
+def test_a_rerun_skips_what_is_done_and_redoes_a_row_cut_short(tmp_path):
+    out = tmp_path / "s"
+    run(out, tolerances=TOL, samples=3, workers=0, progress=lambda d, t: None)
+    whole = (out / "results.csv").read_bytes()
+    again = run(out, tolerances=TOL, samples=3, workers=0, progress=lambda d, t: None)
+    assert again.attrs["evaluated"] == 0 and (out / "results.csv").read_bytes() == whole
+    lines = whole.decode().splitlines(keepends=True)
+    (out / "results.csv").write_text("".join(lines[:-1]) + lines[-1][:25])       # killed while writing row 2
+    redone = run(out, tolerances=TOL, samples=3, workers=0, progress=lambda d, t: None)
+    assert redone.attrs["evaluated"] == 1 and (out / "results.csv").read_bytes() == whole
+    grown = run(out, tolerances=TOL, samples=4, workers=0, progress=lambda d, t: None)
+    assert grown.attrs["evaluated"] == 1 and (out / "results.csv").read_bytes().startswith(whole)
+
+
+def test_a_worker_killed_midway_loses_no_machine(tmp_path):
+    from distributed import Client, LocalCluster
+
+    from microvib.study.runner import WORKER_ENV
+    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, env=WORKER_ENV) as cluster, \
+            Client(cluster) as client:
+        pids = list(client.run(os.getpid).values())
+        killed = []
+
+        def kill_one(done, total):
+            if done == 1 and not killed:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(pids[0])
+        table = run(tmp_path / "k", tolerances=TOL, samples=6, scheduler=cluster.scheduler_address,
+                    progress=kill_one)
+    assert killed and list(table["machine"]) == list(range(6)) and table["error"].isna().all()
+    reference = run(tmp_path / "r", tolerances=TOL, samples=6, workers=0, progress=lambda d, t: None)
+    assert (tmp_path / "k" / "results.csv").read_bytes() == (tmp_path / "r" / "results.csv").read_bytes()
+    del reference
+
+
+def test_a_sweep_of_the_stiffness_moves_every_mode_as_its_square_root(tmp_path):
+    table = run(tmp_path / "s", sweep=["legs.stiffness=1.2e4:2.4e4:3"], evaluate_as="modes", workers=0,
+                progress=lambda d, t: None)
+    assert list(table["legs.stiffness"]) == [1.2e4, 1.8e4, 2.4e4]
+    f = table[[f"f{k}_hz" for k in range(1, 7)]].to_numpy()
+    np.testing.assert_allclose(f[2] / f[0], np.sqrt(2.0), rtol=1e-12)
+    report = (tmp_path / "s" / "report.html").read_text()
+    assert "swept over legs.stiffness" in report and "P95" in report
+
+
+def test_an_envelope_sweep_over_the_stroke_limit(tmp_path):
+    table = run(tmp_path / "e", config=DATA / "example_coils.toml", sweep=["legs.max_stroke=0.5e-3:1e-3:2"],
+                evaluate_as="envelope", band=(1.0, 5.0), points=5, workers=0, progress=lambda d, t: None)
+    np.testing.assert_allclose(table["envelope_min_Fz"][1] / table["envelope_min_Fz"][0], 2.0, rtol=1e-12)
+
+
+def test_the_report_ranks_the_tolerances_and_counts_the_budget(tmp_path):
+    r = cli(["study", "--tolerances", TOL, "--samples", 8, "--workers", 0, "--budget", "max_difference_pct<=6",
+             "--out", tmp_path / "s"])
+    assert r.exit_code == 0, r.output
+    assert "max_difference_pct: P50" in r.output
+    report = (tmp_path / "s" / "report.html").read_text()
+    assert "Which tolerance drives each figure" in report and "rho" in report
+    assert "max_difference_pct &lt;= 6" in report and " of 8" in report
+
+
+def test_a_study_refuses_what_it_cannot_run(tmp_path):
+    out = ["--out", tmp_path / "s"]
+    one_line_error(cli(["study", *out]), "--tolerances")
+    one_line_error(cli(["study", "--tolerances", TOL, *out]), "--samples")
+    one_line_error(cli(["study", "--tolerances", TOL, "--samples", 2, "--sweep", "legs.stiffness=1:2:2", *out]),
+                   "not both")
+    one_line_error(cli(["study", "--sweep", "legs.stiffnes=1:2:2", *out]), "legs.stiffnes")
+    one_line_error(cli(["study", "--sweep", "legs.stiffness=1:2", *out]), "LO:HI:N")
+    one_line_error(cli(["study", "--sweep", "legs.stiffness=1.6e4:-1:2", *out]), "legs.stiffness = -1")
+    one_line_error(cli(["study", "--tolerances", TOL, "--samples", 2, "--evaluate", "modez", *out]), "--evaluate")
+    one_line_error(cli(["study", "--tolerances", TOL, "--samples", 2, "--budget", "plays<3", *out]), "--budget")
+    one_line_error(cli(["study", "--tolerances", TOL, "--samples", 2, "--budget", "plays<=3", *out]), "plays")
+    assert not (tmp_path / "s").exists()
+    r = cli(["study", "--tolerances", TOL, "--samples", 1, "--workers", 0, *out])
+    assert r.exit_code == 0, r.output
+    one_line_error(cli(["study", "--sweep", "legs.stiffness=1.2e4:2.4e4:2", "--evaluate", "modes", "--workers", 0,
+                        *out]), "another study")
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "x.txt").write_text("mine")
+    one_line_error(cli(["study", "--tolerances", TOL, "--samples", 1, "--out", tmp_path / "other"]), "not empty")
