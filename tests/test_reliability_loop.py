@@ -118,9 +118,18 @@ def test_a_drive_far_too_large_for_the_rig_says_so(tmp_path):
     data[:, 1:] *= 1e6
     big = tmp_path / "big.csv"
     np.savetxt(big, data, delimiter=",", header="time,f1,f2,f3,f4,f5,f6", comments="")
-    one_line_error(run(["rig", "run", "--rig", EXAMPLE_RIG, "--drive", big, "--out", tmp_path / "m.csv"]),
+    # A rig without a force limit takes the drive as given, and the simulation leaves the model's range.
+    unlimited = tmp_path / "unlimited.toml"
+    unlimited.write_text("\n".join(line for line in EXAMPLE_RIG.read_text().splitlines()
+                                   if not line.startswith(("max_force", "max_stroke"))))
+    one_line_error(run(["rig", "run", "--rig", unlimited, "--drive", big, "--out", tmp_path / "m.csv"]),
                    "far too large")
     assert not (tmp_path / "m.csv").exists()
+    # The example rig's amplifiers saturate at max_force, as hardware does, and the run says how often.
+    result = run(["rig", "run", "--rig", EXAMPLE_RIG, "--drive", big, "--out", tmp_path / "m.csv"])
+    assert result.exit_code == 0, result.output
+    clipped = int(result.output.split(";")[1].split()[0])
+    assert clipped > 0.9 * data[:, 1:].size, result.output
 
 
 def test_an_excitation_too_large_for_memory_is_refused_with_its_size(tmp_path):
