@@ -197,6 +197,9 @@ def _evaluate_all(machines, context, scheduler, workers, finished) -> None:
     import contextlib
     with contextlib.ExitStack() as stack:
         if scheduler is None:
+            import dask
+            # set before each worker process starts, so that numba and BLAS read them when they are imported
+            stack.enter_context(dask.config.set({"distributed.nanny.pre-spawn-environ": WORKER_ENV}))
             cluster = stack.enter_context(LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1,
                                                        processes=True, dashboard_address=None, env=WORKER_ENV))
             client = stack.enter_context(Client(cluster))
@@ -207,10 +210,31 @@ def _evaluate_all(machines, context, scheduler, workers, finished) -> None:
                 raise RequestError("scheduler", f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
         shared = client.scatter(context, broadcast=True)
         token = hashlib.sha256(str(_time.time_ns()).encode()).hexdigest()[:8]
-        futures = {client.submit(evaluate, m, shared, key=f"machine-{m.index}-{token}", pure=False): m
+        futures = {client.submit(evaluate_on_worker, m, shared, key=f"machine-{m.index}-{token}", pure=False): m
                    for m in machines}
         for future in as_completed(futures):
             finished(futures[future], future.result())
+
+
+def evaluate_on_worker(machine, context):
+    """:func:`~microvib.study.evaluate.evaluate` on a worker thread: the compiled kernels and BLAS on this
+    thread alone (a worker runs one machine per thread; a process imported before its environment was set,
+    as a cluster's may be, would otherwise spread each machine over every core)."""
+    _single_threaded()
+    return evaluate(machine, context)
+
+
+def _single_threaded() -> None:
+    import numba
+    from threadpoolctl import threadpool_limits
+    if numba.get_num_threads() != 1:
+        numba.set_num_threads(1)
+    global _LIMITS
+    if _LIMITS is None:
+        _LIMITS = threadpool_limits(1)
+
+
+_LIMITS = None
 
 
 class _Progress:
