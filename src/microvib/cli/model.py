@@ -97,7 +97,7 @@ def frf(config: Optional[Path] = ConfigOption,
     Example:
 
     \b
-      microvib frf --band 1 1000 --out frf.csv
+      microvib frf --freq 50 --freq 250 --out frf.csv
     """
     import numpy as np
 
