@@ -61,12 +61,14 @@ def machines(design, data, folder):
 
 
 def _table(rows) -> list[str]:
-    lines = ["| machine | target | design's own plan | each play | stop | chi-square | fitted path | "
+    lines = ["| machine | target | design's own plan | each play | stop | chi-square | on bound / beyond 3 sigma | "
+             "fitted path | "
              "stiffness fit / truth [N/m] | platform mass fit / truth [kg] | damping fit / truth [N s/m] | "
-             "campaign [s] |", "|---" * 11 + "|"]
+             "campaign [s] |", "|---" * 12 + "|"]
     for r in rows:
         lines.append(f"| {r['machine']} | {r['target']} | {r['design_cell']} | {r['plays_cell']} | "
-                     f"{r['stopped'].split(';')[0]} | {r['chi_square']:.3g} | {r['path']['hold']}, "
+                     f"{r['stopped'].split(';')[0]} | {r['chi_square']:.3g} | {len(r['on_bound'])} / {len(r['suspect'])} | "
+                     f"{r['path']['hold']}, "
                      f"{1e3 * r['path']['delay_s']:.3g} ms | {r['stiffness'][0]:.6g} / {r['stiffness'][1]:.6g} | "
                      f"{r['platform_mass'][0]:.5g} / {r['platform_mass'][1]:.5g} | "
                      f"{r['damping'][0]:.3g} / {r['damping'][1]:.3g} | {r['wall_s']:.0f} |")
@@ -113,6 +115,7 @@ if __name__ == "__main__":
             rows.append({"seed": seed, "machine": name, "target": label, "design_plan": base, "plays": plays,
                          "design_cell": base_cell, "plays_cell": cells, "stopped": summary["stopped"],
                          "chi_square": cal["reduced_chi_square"], "path": cal["path"], "credible": cal["credible"],
+                         "on_bound": cal["on_bound"], "suspect": cal["suspect"],
                          "wall_s": wall, "stiffness": [fitted["legs.stiffness"], m.stiffness],
                          "platform_mass": [fitted["platform.mass"], m.platform_mass],
                          "damping": [fitted["legs.damping"], m.damping]})
