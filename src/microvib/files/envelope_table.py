@@ -1,4 +1,4 @@
-"""The envelope's CSV: ``frequency_hz,Fx,Fy,Fz,Mx,My,Mz`` [Hz, N, N m], then ``limit_Fx .. limit_Mz``."""
+"""The envelope's CSV: ``frequency_hz,Fx,Fy,Fz,Mx,My,Mz`` [Hz, N, N m], then ``limit_Fx`` to ``limit_Mz``."""
 
 from __future__ import annotations
 
