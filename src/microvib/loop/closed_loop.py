@@ -58,10 +58,10 @@ from ..planning.limits import check_drive_limits
 from ..planning.request import ramped_over
 from .calibration import MODE_MARGIN, Calibration, calibrate
 from .identification import FrequencyResponse, estimate_frf, random_excitation
-from .iteration import (ramped_tones, safe_gains, series_correction, series_noise_floor_pct, stop_reason,
-                        tone_correction)
+from .iteration import ramped_tones, series_noise_floor_pct, stop_reason
 from .records import low_band_record, tone_phasors
 from .results import Excitation, LoopResult, LoopSettings, Observer, Play, score
+from .learnt_response import PlayLearner
 from .steps import (NOISE_MARGIN, GainMemory, Iteration, _needed_duration, _series_errors, _tone_errors, _tone_noise,
                     iterate_drive, plan_for, planned_correction)
 
@@ -254,8 +254,8 @@ class ClosedLoop:
         With a calibration: its posterior spread and, where the identified response has the line, how far the
         model is from it beyond three of its standard errors. Without one (the step then uses the identified
         response): three of the identified response's relative standard errors inside its band, 1 (half the
-        gain) outside it, where only the design answers, and no step at all below MODE_MARGIN times the highest
-        suspension mode, where the response's blocks smear the modes.
+        gain) outside it, where only the design answers, and at least 1 (the response's own size) below
+        MODE_MARGIN times the highest suspension mode, where the response's blocks smear the modes.
         """
         f = np.atleast_1d(np.asarray(frequencies, dtype=float))
         fs = self.settings.sample_rate
@@ -268,8 +268,10 @@ class ClosedLoop:
                 noise = np.linalg.norm(np.nan_to_num(frf.standard_error[lines]), ord=2, axis=(1, 2))
                 inside = (f >= fl[0]) & (f <= fl[-1])
                 e[inside] = np.interp(f[inside], fl, 3 * noise / norm)
-            # near the suspension modes the identified response's blocks smear them: no step there
-            e[f < MODE_MARGIN * self.highest_mode] = np.sqrt(2.0)
+            # near the suspension modes the identified response's blocks smear them: uncertain by its own size
+            # there, until the plays teach it (:mod:`.learnt_response`)
+            low = f < MODE_MARGIN * self.highest_mode
+            e[low] = np.maximum(e[low], 1.0)
             return e
         e = calibration.response_spread(f, fs)
         if frf is not None and np.count_nonzero(lines) > 2:
@@ -348,14 +350,11 @@ class ClosedLoop:
         s = self.settings
         cal, trusted = result.calibration, result.trusted
         plays = result.plays
-        response_at = self.step_response(cal, trusted, frf)
         memory = GainMemory(self.tones)             # halves the gain where the error grew
         data = {"phasors": [], "records": []}
         self._plans = {}
-
-        def uncertainty(f):
-            return self.uncertainty_at(f, result.calibration if trusted else None, frf)
-
+        learner = PlayLearner(self, cal if trusted else None, frf)
+        result.learnt = learner
         duration = self.target_duration()
         try:
             pending = self._candidate(cal.rig if trusted else self.design_rig, duration,
@@ -366,7 +365,7 @@ class ClosedLoop:
             return
         design_played = not trusted
         base, base_candidate = None, None           # the best play, which each step corrects, and its making
-        last_step = None                            # (origin play, its candidate, the step's phasors or change)
+        last_step = None                            # (origin play, its candidate, the step's drive change)
         backs = 0
         for k in range(1, s.iterations + 1):
             try:
@@ -375,6 +374,7 @@ class ClosedLoop:
                 result.stopped = f"the next drive would exceed a limit ({exc}); stopped before playing it"
                 return
             plays.append(play)
+            learner.add(play)                       # every play teaches the response at the target's lines
             if self.done(play):
                 result.stopped = f"the tolerance is met after {k} plays"
                 return
@@ -395,20 +395,22 @@ class ClosedLoop:
                 if play.kind != "design plan":
                     if backs >= s.step_backs or last_step is None:
                         result.stopped = (f"the loop diverges: the error grew from {base.error:.4g} % to "
-                                          f"{play.error:.4g} % and {backs} smaller steps did not help; the best "
-                                          f"is play {base.index}")
+                                          f"{play.error:.4g} % and {backs} new steps from the best did not help; "
+                                          f"the best is play {base.index}")
                         return
                     backs += 1
                     origin, made, change = last_step
-                    change = 0.5 * change
-                    last_step = (origin, made, change)
-                    note = f"half the last step from play {origin.index}"
-                    if self.tones:
-                        pending = self._candidate(made["rig"], made["duration"], made["corrections"] + change,
-                                                  kind="step back", note=note)
-                    else:
+                    if learner.planned_series:      # a series planned on the trusted model: half the step
+                        change = 0.5 * change
+                        last_step = (origin, made, change)
                         pending = self._candidate(made["rig"], made["duration"], drive=origin.drive + change,
-                                                  kind="step back", note=note)
+                                                  kind="step back", note=f"half the last step from play {origin.index}")
+                        continue
+                    # a new step from the best, with the response the worse play taught (its lines' gain halved)
+                    pending, change = self._next_step(base, base_candidate, learner, memory)
+                    pending.update(kind="step back", note=f"a new step from play {base.index} with the response "
+                                                          f"learnt from play {play.index}")
+                    last_step = (base, base_candidate, change)
                     continue
                 play, made = base, base_candidate   # the design's plan did worse: step from the best
             else:
@@ -416,15 +418,14 @@ class ClosedLoop:
                 base, base_candidate, backs, made = play, pending, 0, pending
                 if not design_played and k == 1:      # the design's own plan, when it would have done better
                     design_played = True
-                    if self._design_would_be_better(play, response_at):
+                    if self._design_would_be_better(play, learner.response_at):
                         pending = self._candidate(self.design_rig, pending["duration"], kind="design plan",
                                                   note="the design's exact plan, predicted to do better")
                         continue
                 if (s.refit and trusted and previous is not None and play.error > REFIT_RATIO * previous.error
                         and play.error > 4 * play.noise_floor_pct):
-                    response_at = self.step_response(self._refit(result, play, data), True, frf)
-            pending, change = self._next_step(play, made, response_at, uncertainty, memory,
-                                              result.calibration.rig if trusted else None)
+                    learner.set_prior(self._refit(result, play, data))
+            pending, change = self._next_step(play, made, learner, memory)
             last_step = (play, made, change)
 
     def _design_would_be_better(self, play: Play, response_at) -> bool:
@@ -460,18 +461,18 @@ class ClosedLoop:
         self.progress(f"  the design's plan would give about {predicted:.3g} % (predicted from this play)")
         return predicted < play.error
 
-    def _next_step(self, play: Play, made: dict, response_at, uncertainty, memory, trusted_rig=None):
+    def _next_step(self, play: Play, made: dict, learner, memory):
         """The next candidate from ``play`` (made as ``made``), and the step's phasors (tones) or drive change.
 
-        A series is corrected by the exact plan of its error on ``trusted_rig`` (the calibrated model) where
-        there is one, else line by line with ``response_at``."""
+        Each line is stepped with the response learnt from the plays (:class:`~.learnt_response.PlayLearner`), by its
+        share of the gain from that response's uncertainty along the step. A series on a trusted calibration is
+        corrected by the exact plan of its error on the calibrated model instead (the suspension modes'
+        transients, which a line-by-line step cannot carry)."""
         s = self.settings
         if self.tones:
             f = self.target.frequencies
-            shares = safe_gains(uncertainty(f)) * memory.shares(f)
-            step = tone_correction(self.target, play.time, play.drive, play.measured, response_at(f), ramp=s.ramp,
-                                   gain=s.gain, tone_gains=shares, shrink=True)
-            total = made["corrections"] + step.step_phasors
+            step = learner.tone_step(play, gain=s.gain, shares=memory.shares(f))
+            total = made["corrections"] + step
             duration = made["duration"]
             longer = _needed_duration(play.time, play.noise_floor_pct, s)
             note = f"corrected from play {play.index}"
@@ -481,19 +482,16 @@ class ClosedLoop:
                 self.progress(f"  the noise ({play.noise_floor_pct:.2g} % one sigma) would hide {s.tolerance_pct:g} "
                               f"%: the next drives last {longer:g} s")
                 duration, note = longer, note + f", on a {longer:g} s drive"
-            return self._candidate(made["rig"], duration, total, kind="step", note=note), step.step_phasors
+            return self._candidate(made["rig"], duration, total, kind="step", note=note), step
         band = self.series_band(play.reference)
-
-        def line_gains(lines):
-            return safe_gains(uncertainty(lines)) * memory.shares(lines)
-        if trusted_rig is not None:
-            change = planned_correction(trusted_rig, play.time, play.drive, play.measured, play.reference, band=band,
-                                        ramp=s.ramp, line_gains=line_gains)
+        if learner.planned_series:
+            def line_gains(lines):
+                return learner.prior_shares(lines) * memory.shares(lines)
+            change = planned_correction(learner.calibration.rig, play.time, play.drive, play.measured,
+                                        play.reference, band=band, ramp=s.ramp, line_gains=line_gains)
             drive = play.drive + s.gain * change
         else:
-            step = series_correction(play.time, play.drive, play.measured, play.reference, response_at, band=band,
-                                     gain=s.gain, line_gains=line_gains)
-            drive = step.drive
+            drive = play.drive + learner.series_step(play, band, gain=s.gain, shares=memory.shares)
         candidate = self._candidate(made["rig"], made["duration"], drive=drive, kind="step",
                                     note=f"corrected from play {play.index}")
         return candidate, drive - play.drive
