@@ -96,10 +96,12 @@ def test_the_noise_floor_falls_as_the_root_of_the_length_and_the_campaign_asks_f
 def test_campaign_on_the_example_rig_writes_its_files_and_stops_with_a_reason(tmp_path):
     out = tmp_path / "run"
     r = CliRunner().invoke(app, ["campaign", "--out", str(out), "--iterations", "3"])
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 0, r.output                                 # exit 0: the tolerance is met
     summary = json.loads((out / "summary.json").read_text())
     plays = summary["plays"]
-    assert 1 <= len(plays) <= 3 and summary["stopped"]
+    assert 1 <= len(plays) <= 3 and summary["stopped"].startswith("the tolerance is met")
+    assert summary["final_errors"]["max_difference_pct"] <= 0.1           # the README's 0.1 % and 0.1 deg
+    assert summary["final_errors"]["max_phase_error_deg"] <= 0.1
     for p in plays:
         assert (out / p["drive"]).is_file() and (out / p["measured"]).is_file()
     assert (out / summary["final_drive"]).is_file() and (out / summary["final_measured"]).is_file()
@@ -182,7 +184,7 @@ def test_campaign_on_a_machine_driven_by_amplifier_commands(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert (out / summary["final_drive"]).read_text().startswith("time,u1,u2,u3,u4,u5,u6\n")
     assert summary["plays"][0]["max_difference_pct"] < 0.5                 # the calibrated open loop
-    assert summary["final_errors"]["max_difference_pct"] <= 0.1 or "noise" in summary["stopped"]
+    assert summary["final_errors"]["max_difference_pct"] <= 0.1 and summary["final_errors"]["max_phase_error_deg"] <= 0.1
     drawn = load_model(rig).simulator.actuators.force_constant
     fitted = load_model(out / "calibrated.toml").simulator.actuators.force_constant
     assert np.max(np.abs(fitted - drawn)) < np.max(np.abs(12.0 - drawn))    # closer to the machine than the design
@@ -197,8 +199,9 @@ def test_a_run_up_campaign_reports_what_compare_reports_of_its_best_play(tmp_pat
     wheel.write_text(text.replace("duration = 20.0", "duration = 3.0"))
     out = tmp_path / "run"
     r = CliRunner().invoke(app, ["campaign", "--out", str(out), "--target", str(wheel), "--iterations", "1"])
-    assert r.exit_code == 0, r.output
     summary = json.loads((out / "summary.json").read_text())
+    met = summary["stopped"].startswith("the tolerance is met")
+    assert r.exit_code == (0 if met else 3), r.output                # 3: the plays ended short of the tolerance
     orders = summary["final_order_tracking"]
     assert 0 < orders["max_abs_amplitude_error_pct"] < 2.0            # the calibrated open loop, order by order
     measured = out / summary["final_measured"]

@@ -159,7 +159,7 @@ def test_a_failing_command_leaves_no_new_or_changed_file(command, model, target,
         result = CliRunner().invoke(app, COMMANDS[command](paths))
         after = {p: p.read_bytes() for p in root.rglob("*") if p.is_file()}
         if result.exit_code != 0:
-            assert result.exit_code == 2 and result.exception is None or isinstance(result.exception, SystemExit), \
+            assert result.exit_code == 2 and (result.exception is None or isinstance(result.exception, SystemExit)), \
                 result.output
             errors = [line for line in result.output.splitlines() if line.startswith("error: ")]
             assert len(errors) == 1, result.output

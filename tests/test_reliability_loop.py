@@ -234,7 +234,7 @@ def test_a_campaign_that_fails_partway_keeps_its_plays_and_goes_on_from_there(tm
     assert (out / "excitation_measured.csv").is_file() and not (out / "summary.json").exists()
     count = int((tmp_path / "count").read_text())
     r = run(["campaign", "--out", out, "--player", _player(tmp_path, 0), *QUICK])
-    assert r.exit_code == 0, r.output
+    assert r.exit_code in (0, 3), r.output                           # 3: one play, short of the tolerance
     assert int((tmp_path / "count").read_text()) == count + 1        # the excitation was not played again
     summary = json.loads((out / "summary.json").read_text())
     assert summary["plays"] and json.loads((out / "campaign.json").read_text())["state"] == "done"
@@ -257,7 +257,9 @@ def test_sigterm_during_a_play_says_what_is_kept(tmp_path):
 @pytest.mark.slow
 def test_two_identical_campaigns_write_the_same_bytes(tmp_path):
     for name in ("a", "b"):
-        assert run(["campaign", "--out", tmp_path / name, *QUICK]).exit_code == 0
+        r = run(["campaign", "--out", tmp_path / name, *QUICK])
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        assert r.exit_code == (0 if summary["stopped"].startswith("the tolerance is met") else 3), r.output
     for name in ("summary.json", "report.html", "drive_1.csv", "calibrated.toml"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
 

@@ -167,15 +167,31 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     from ..loop.calibration import MODE_MARGIN
     from ..files import read_played
     _, u, y = read_played(drive, measured, loaded.simulator)
+    from ..disturbance.targets import CHANNELS
+    flat = [CHANNELS[c] for c in range(y.shape[1]) if np.ptp(y[:, c]) == 0]
+    if flat:
+        raise MicrovibError(f"--measured {measured}: channel{'s' if len(flat) > 1 else ''} {', '.join(flat)} "
+                            "never change (all zero or constant): nothing was measured there")
+    excited = read_sidecar(drive).get("band_hz")          # an excite drive records its band
+    excited = tuple(excited) if isinstance(excited, list) and len(excited) == 2 else None
+    if band is not None and excited is not None:
+        lo, hi = max(band[0], excited[0]), min(band[1], excited[1])
+        if lo >= hi:
+            raise MicrovibError(f"--band {band[0]:g} {band[1]:g} Hz lies outside the excitation's band "
+                                f"({excited[0]:g}-{excited[1]:g} Hz): no excited line to fit")
+        if (lo, hi) != tuple(band):
+            typer.echo(f"note: fitting {lo:g}-{hi:g} Hz, the part of --band the excitation covers", err=True)
+            band = (lo, hi)
     cutoff = LOW_BAND_FACTOR * MODE_MARGIN * float(np.max(normal_modes(loaded.simulator).frequencies_hz))
     record = low_band_record(time, u, y, cutoff_hz=cutoff) if cutoff < 0.2 * fs else None
     records = [record] if record is not None and np.all(np.isfinite(record.sigma)) else []
     from tqdm import tqdm
     with tqdm(desc="fitting", unit=" model evaluations", disable=None, leave=False) as bar:
-        excited = read_sidecar(drive).get("band_hz")          # an excite drive records its band
         result = fit(design_rig, frf, sample_rate=fs, band=band, priors=priors, records=records,
-                     excited=tuple(excited) if isinstance(excited, list) and len(excited) == 2 else None,
-                     progress=lambda n: bar.update(n - bar.n))
+                     excited=excited, progress=lambda n: bar.update(n - bar.n))
+    if band is not None and result.lines == 0:
+        raise MicrovibError(f"--band {band[0]:g} {band[1]:g} Hz holds no coherent line of the identified response: "
+                            "nothing to fit there (give the band the excitation covered)")
     typer.echo(result.table())
     typer.echo(f"\nmisfit of the response over {result.lines} lines ({result.band_hz[0]:g}-{result.band_hz[1]:g} "
                f"Hz): design {result.misfit_design_pct:.3g} %, calibrated {result.misfit_pct:.3g} %; "
@@ -287,6 +303,10 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
 
 
 @app.command(short_help="The whole loop on a machine: excite ... iterate, every file kept.")
+#: ``campaign``'s exit status when its plays ended without meeting the tolerance (the best drive kept).
+TOLERANCE_NOT_MET = 3
+
+
 @user_errors
 def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folder for every drive, measurement, "
                                       "the FRF, the calibrated model, summary.json and report.html (new or empty)."),
@@ -344,6 +364,10 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     fails partway keeps what it measured; the same command again goes on from
     there without playing again what was played.
 
+    Exit status: 0 when the tolerance is met, 3 when the plays ended without
+    meeting it (the best drive is still kept: summary.json says why it
+    stopped), 2 on an error, 128 + N on signal N.
+
     Example:
 
     \b
@@ -388,6 +412,7 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     chain = None
     if measurement is not None:
         chain = declared_chain(load_model(measurement).values.get("measurement", {}))
+    tgt = _load_target(target, design.simulator)      # the target read before anything is announced
     if player is not None:
         play = CommandPlayer(player, timeout=player_timeout)
     else:
@@ -413,7 +438,6 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
             if chain is None:
                 chain = declared_chain(loaded_rig.model.values.get("measurement", {}))
             typer.echo(f"playing on the rig {rig_path}", err=True)
-    tgt = _load_target(target, design.simulator)
     try:
         summary = run_campaign(folder, design, play, tgt, chain_table=chain, settings=settings,
                                progress=lambda m: typer.echo(m, err=True))
@@ -426,4 +450,6 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
         typer.echo(f"kept {kept} in {out}; run the same command again to go on from there (what was measured is "
                    "not played again)" if kept else f"nothing was measured; {out} is left as it was", err=True)
         raise typer.Exit(128 + exc.signum if isinstance(exc, Interrupted) else 2) from None
-    typer.echo(f"{summary['stopped']}; best drive {out / str(summary['final_drive'])}")
+    typer.echo(f"best drive {out / str(summary['final_drive'])}")
+    if not str(summary["stopped"]).startswith("the tolerance is met"):
+        raise typer.Exit(TOLERANCE_NOT_MET)

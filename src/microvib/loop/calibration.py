@@ -89,6 +89,8 @@ __all__ = ["BOUND", "Calibration", "DEFAULT_PRIORS", "MAX_REDUCED_CHI_SQUARE", "
 SUSPECT_SIGMA = 3.0
 #: A credible fit's reduced chi-square is at most this.
 MAX_REDUCED_CHI_SQUARE = 10.0
+#: A reduced chi-square below this says the noise was overestimated (the uncertainties are pessimistic).
+LOW_REDUCED_CHI_SQUARE = 0.3
 #: The standard error's floor, relative to the largest entry of the row (model and estimator bias).
 MODEL_FLOOR = 2e-3
 #: A record's noise floor, relative to its channel's RMS (the small-motion model's own error on a record).
@@ -97,7 +99,8 @@ RECORD_FLOOR = 2e-3
 MODE_MARGIN = 3.0
 #: Lines whose smallest multiple coherence is below this are left out of the fit.
 MIN_COHERENCE = 0.5
-#: Another hold than the design's is chosen only when its chi-square is below the design's over this.
+#: Holds whose short fits' chi-squares lie within this ratio cannot be told apart by the data: the design's is
+#: kept, and the calibration says so (the reported hold is then no evidence of the hardware's).
 HOLD_MARGIN = 1.02
 
 
@@ -186,8 +189,13 @@ class Calibration:
         """One paragraph: the fit's chi-square, its path, what it found, and whether it can be trusted."""
         text = [f"reduced chi-square {self.reduced_chi_square:.3g} (credible up to {MAX_REDUCED_CHI_SQUARE:g}); "
                 f"drive path: {self.path.describe()}"
-                + (" (" + ", ".join(f"{h}: chi-square {c:.3g}" for h, c in self.hold_chi_square.items()) + ")"
+                + (" (chosen by short fits to the response: " + ", ".join(
+                    f"{h}: chi-square {c:.4g}" for h, c in self.hold_chi_square.items()) + ")"
                    if len(self.hold_chi_square) > 1 else "")]
+        if self.reduced_chi_square < LOW_REDUCED_CHI_SQUARE:
+            text.append(f"the reduced chi-square is far below 1: the stated noise is larger than what the fit "
+                        f"leaves, so the uncertainties are pessimistic (about {1 / np.sqrt(self.reduced_chi_square):.2g}"
+                        " times too wide)")
         if self.suspect:
             text.append(f"{len(self.suspect)} parameters at or beyond {SUSPECT_SIGMA:g} prior spreads: "
                         + ", ".join(self.suspect[:8]) + (" ..." if len(self.suspect) > 8 else ""))
@@ -202,6 +210,8 @@ class Calibration:
         table, rig = dict(declared), self.rig
         if any(p.name.startswith("measurement.output_matrix") for p in self.parameters):
             table["output_matrix"] = rig._output.tolist()
+        if any(p.name.startswith("measurement.sensitivity[") for p in self.parameters):
+            table["sensitivity"] = np.broadcast_to(np.asarray(rig.sensitivity_error, dtype=float), (8,)).tolist()
         if rig.natural_frequency is not None:
             table["natural_frequency"] = float(np.mean(rig.natural_frequency))
             table["damping_ratio"] = float(np.mean(rig.damping_ratio))
@@ -426,12 +436,15 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
         else:
             tried[hold] = (None, shape, None)
     hold = min(tried, key=lambda h: tried[h][0] if tried[h][0] is not None else 0.0)
-    if design_path.hold in tried and tried[design_path.hold][0] is not None \
+    findings = []
+    if design_path.hold in tried and tried[design_path.hold][0] is not None and hold != design_path.hold \
             and tried[design_path.hold][0] <= HOLD_MARGIN * tried[hold][0]:
-        hold = design_path.hold             # the design's own hold, unless another fits clearly better
+        findings.append("the holds fit alike (" + ", ".join(f"{h}: chi-square {v[0]:.4g}" for h, v in tried.items())
+                        + f"): the data cannot tell them apart, the design's ({design_path.hold}) is kept and is no "
+                        "evidence of the hardware's hold")
+        hold = design_path.hold
     _, shape, solution = tried[hold]
     z0 = start_of(shape) if solution is None else solution.x
-    findings = []
     # 2. a structure the model lacks: a resonance becomes a mount resonance where it explains the data
     if f.size and solution is not None and not shape.mount:
         structure = residual_structure(f, H, shape.rig(solution.x).response(f, sample_rate), weight)
@@ -496,9 +509,7 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
             return 0.0
         return float(100 * np.sqrt(np.mean(np.abs(rig.response(f, sample_rate) - H) ** 2) / np.mean(np.abs(H) ** 2)))
 
-    hold_chi = {h: float(v[0]) for h, v in tried.items() if v[0] is not None}      # short fits, FRF alone
-    if hold_chi:
-        hold_chi[hold] = float(chi_square(shape, z, False)) if f.size else reduced   # the chosen, to the end
+    hold_chi = {h: float(v[0]) for h, v in tried.items() if v[0] is not None}      # the short fits that chose
     return Calibration(fitted_rig, shape.parameters, shape.values(z), uncertainty, misfit(design_rig),
                        misfit(fitted_rig), reduced, weak, int(f.size),
                        (float(f[0]), float(f[-1])) if f.size else (0.0, 0.0), calls[0], hold_chi, findings,

@@ -353,7 +353,7 @@ class ClosedLoop:
         memory = GainMemory(self.tones)             # halves the gain where the error grew
         data = {"phasors": [], "records": []}
         self._plans = {}
-        learner = PlayLearner(self, cal if trusted else None, frf)
+        learner = PlayLearner(self, cal, frf, trusted)
         result.learnt = learner
         duration = self.target_duration()
         try:
@@ -399,13 +399,6 @@ class ClosedLoop:
                                           f"the best is play {base.index}")
                         return
                     backs += 1
-                    origin, made, change = last_step
-                    if learner.planned_series:      # a series planned on the trusted model: half the step
-                        change = 0.5 * change
-                        last_step = (origin, made, change)
-                        pending = self._candidate(made["rig"], made["duration"], drive=origin.drive + change,
-                                                  kind="step back", note=f"half the last step from play {origin.index}")
-                        continue
                     # a new step from the best, with the response the worse play taught (its lines' gain halved)
                     pending, change = self._next_step(base, base_candidate, learner, memory)
                     pending.update(kind="step back", note=f"a new step from play {base.index} with the response "
@@ -424,7 +417,7 @@ class ClosedLoop:
                         continue
                 if (s.refit and trusted and previous is not None and play.error > REFIT_RATIO * previous.error
                         and play.error > 4 * play.noise_floor_pct):
-                    learner.set_prior(self._refit(result, play, data))
+                    learner.set_prior(self._refit(result, play, data), True)
             pending, change = self._next_step(play, made, learner, memory)
             last_step = (play, made, change)
 
@@ -465,9 +458,9 @@ class ClosedLoop:
         """The next candidate from ``play`` (made as ``made``), and the step's phasors (tones) or drive change.
 
         Each line is stepped with the response learnt from the plays (:class:`~.learnt_response.PlayLearner`), by its
-        share of the gain from that response's uncertainty along the step. A series on a trusted calibration is
-        corrected by the exact plan of its error on the calibrated model instead (the suspension modes'
-        transients, which a line-by-line step cannot carry)."""
+        share of the gain from that response's uncertainty along the step; a series through the exact plan of its
+        error on the model (the suspension modes' transients, which a line-by-line step cannot carry), asked for
+        what the learnt response says the machine needs."""
         s = self.settings
         if self.tones:
             f = self.target.frequencies
@@ -484,14 +477,7 @@ class ClosedLoop:
                 duration, note = longer, note + f", on a {longer:g} s drive"
             return self._candidate(made["rig"], duration, total, kind="step", note=note), step
         band = self.series_band(play.reference)
-        if learner.planned_series:
-            def line_gains(lines):
-                return learner.prior_shares(lines) * memory.shares(lines)
-            change = planned_correction(learner.calibration.rig, play.time, play.drive, play.measured,
-                                        play.reference, band=band, ramp=s.ramp, line_gains=line_gains)
-            drive = play.drive + s.gain * change
-        else:
-            drive = play.drive + learner.series_step(play, band, gain=s.gain, shares=memory.shares)
+        drive = play.drive + learner.series_step(play, band, gain=s.gain, shares=memory.shares)
         candidate = self._candidate(made["rig"], made["duration"], drive=drive, kind="step",
                                     note=f"corrected from play {play.index}")
         return candidate, drive - play.drive

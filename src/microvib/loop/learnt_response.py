@@ -90,8 +90,10 @@ class LearntResponse:
             eye = np.eye(6)[None, None]
             precision = self._normal + eye / self.prior_variance[:, None, None, None]
             covariance = np.linalg.inv(precision)                                     # (L, 6, 6, 6)
-            rhs = self.prior / self.prior_variance[:, None, None] + self._right      # (L, 6, 6): [l, i, j]
-            mean = np.einsum("lijk,lik->lij", covariance, rhs)
+            # the mean as the prior plus the data's correction, solved (not through the inverse: along a
+            # direction played with little noise the precision is many decades above the prior's)
+            residual = self._right - np.einsum("lijk,lik->lij", self._normal, self.prior)
+            mean = self.prior + np.linalg.solve(precision, residual[..., None])[..., 0]
             covariance = 0.5 * (covariance + np.conj(np.swapaxes(covariance, -1, -2)))
             self._cache = (mean.reshape(L, 6, 6), covariance)
         return self._cache
@@ -143,21 +145,31 @@ class PlayLearner:
     the identification's blocks smear them (``ClosedLoop.uncertainty_at``).
     """
 
-    def __init__(self, loop, calibration, frf):
+    def __init__(self, loop, calibration, frf, trusted: bool = True):
         self.loop, self.frf = loop, frf
         self.steps = []                 # per step: the lines that needed the plays' own response
         self._plays = []
-        self.set_prior(calibration)
+        self.set_prior(calibration, trusted)
 
-    @property
-    def planned_series(self) -> bool:
-        """Whether a series is stepped by the exact plan of its error on the trusted calibrated model."""
-        return not self.loop.tones and self.calibration is not None
+    def set_prior(self, calibration, trusted: bool = True) -> None:
+        """A new prior (a calibration, fitted again or not trusted), the plays so far kept.
 
-    def set_prior(self, calibration) -> None:
-        """A new prior (a calibration fitted again, or None: the identified response); the plays so far kept."""
-        self.calibration = calibration
-        self._response = self.loop.step_response(calibration, calibration is not None, self.frf)
+        A tone table's prior is the calibrated model where it is trusted, else the identified response. A
+        series is planned on a model (its steps carry the suspension modes' transients, which no line by line
+        step can): the calibrated one, trusted or not, unless it explains the identified response worse than
+        the design; the lines then learn how far the machine is from it.
+        """
+        self.calibration, self.trusted = calibration, trusted
+        use = calibration is not None and (trusted or calibration.misfit_pct < calibration.misfit_design_pct)
+        self.model = calibration if use else None
+        self.model_rig = calibration.rig if use else self.loop.design_rig
+        if self.loop.tones:
+            self._response = self.loop.step_response(calibration, trusted, self.frf)
+            self._spread_of = calibration if trusted else None
+        else:
+            fs = self.loop.settings.sample_rate
+            self._response = lambda f: self.model_rig.response(np.atleast_1d(f), fs)
+            self._spread_of = self.model
         self._learnt = {}
         for play in self._plays:
             self._add(play)
@@ -177,7 +189,10 @@ class PlayLearner:
         return safe_gains(self._uncertainty(lines))
 
     def _uncertainty(self, f):
-        return self.loop.uncertainty_at(f, self.calibration, self.frf)
+        e = self.loop.uncertainty_at(f, self._spread_of, self.frf)
+        if not self.loop.tones and not self.trusted:        # a model that is not trusted: a tenth at least
+            e = np.maximum(e, 0.1)
+        return e
 
     def _learner(self, key, frequencies) -> LearntResponse:
         if key not in self._learnt:
@@ -254,19 +269,29 @@ class PlayLearner:
         return gain * (share * np.asarray(shares, dtype=float))[:, None] * delta
 
     def series_step(self, play, band, *, gain: float, shares) -> np.ndarray:
-        """The drive change (n, 6) from a series' ``play``: line by line in ``band``, the error (less its
-        noise) through the learnt response, by each line's share of ``gain`` (``shares(f)`` times its own)."""
-        from .steps import _wiener
+        """The drive change (n, 6) from a series' ``play``: the exact plan on the model
+        (:func:`~.steps.planned_correction`) of the error as the model must be asked for it, line by line in
+        ``band`` ``H_model H_learnt^-1 E`` (the machine as the plays showed it against the model), by each
+        line's share of ``gain`` (``shares(f)`` times the learnt response's own)."""
+        from .steps import _wiener, planned_correction
         f, lines, U, Y, var = self._series_lines(play, band)
         n = play.time.size
-        E = np.fft.rfft(play.reference - play.measured, axis=0)
-        E = E * _wiener(E, play.time, play.drive, play.measured)
+        E = np.fft.rfft(play.reference - play.measured, axis=0)[lines]
+        E = E * _wiener(np.fft.rfft(play.reference - play.measured, axis=0), play.time, play.drive,
+                        play.measured)[lines]
         learnt = self._learner(("series", n, band), f[lines])
-        delta, share, _ = learnt.step(E[lines])
-        self._record(play, f[lines], learnt, delta, E[lines], share)
-        change = np.zeros_like(E)
-        change[lines] = gain * (share * shares(f[lines]))[:, None] * delta
-        return np.fft.irfft(change, n=n, axis=0)
+        delta, share, _ = learnt.step(E)
+        self._record(play, f[lines], learnt, delta, E, share)
+        line_share = share * shares(f[lines])
+
+        def line_gains(frequencies):
+            return np.interp(frequencies, f[lines], line_share)
+
+        def transform(frequencies, error):           # the model asked for what the machine needs: H_M H^-1 E
+            return np.einsum("lij,lj->li", learnt.prior, learnt.step(error)[0])
+        s = self.loop.settings
+        return gain * planned_correction(self.model_rig, play.time, play.drive, play.measured, play.reference,
+                                         band=band, ramp=s.ramp, line_gains=line_gains, transform=transform)
 
     def summary(self) -> list:
         """Per step: the lines stepped, how many needed the plays' own response (the prior alone would have

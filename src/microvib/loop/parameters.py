@@ -90,6 +90,14 @@ class Parametrisation:
                                  tol["sensitivity"] if i == j else tol["cross_talk"] * scale[i] / scale[j],
                                  units[0 if (i < 3) == (j < 3) else (1 if i < 3 else 2)])
                        for i in range(6) for j in range(6)]
+            if design_rig.plate is not None:    # each sensor channel's own sensitivity, as such
+                e = np.broadcast_to(np.asarray(design_rig.sensitivity_error, dtype=float), (8,))
+                params += [Parameter(f"measurement.sensitivity[{k + 1}]", float(e[k]), tol["sensitivity"], "")
+                           for k in range(8)]
+        else:                           # no chain declared: still each channel's sensitivity, as such
+            O = design_rig._output
+            params += [Parameter(f"measurement.output_matrix[{i + 1},{i + 1}]", float(O[i, i]), tol["sensitivity"], "")
+                       for i in range(6)]
         self.resonance = chain.natural_frequency is not None
         if self.resonance:              # one resonance for all channels (the sensors are alike)
             fn, zeta = float(np.mean(chain.natural_frequency)), float(np.mean(chain.damping_ratio))
@@ -114,7 +122,12 @@ class Parametrisation:
         self.lower = np.where(self.prior, -BOUND, -np.inf)
         self.upper = np.where(self.prior, BOUND, np.inf)
         for k, p in enumerate(params):  # damping, damping ratios and frequencies stay physical
-            if p.name == "legs.damping":
+            if p.name.startswith("measurement.sensitivity[") or (
+                    p.name.startswith("measurement.output_matrix[") and p.name.endswith(f"[{p.name[-2]},{p.name[-2]}]")):
+                # a sensitivity: its prior pulls, but no bound holds it where the data say it lies further off
+                # (an acquisition's gains are what they are; bent into the mechanics they would bend it)
+                self.lower[k], self.upper[k] = -np.inf, np.inf
+            elif p.name == "legs.damping":
                 self.lower[k] = max(-BOUND, -p.design / p.sigma)
             elif p.name.endswith("damping_ratio"):
                 self.lower[k] = max(self.lower[k], (1e-3 - p.design) / p.sigma)
@@ -155,6 +168,12 @@ class Parametrisation:
         if self.sensitivity:
             chain["output_matrix"] = p[m:m + 36].reshape(6, 6)
             m += 36
+            if self.design.plate is not None:
+                chain["sensitivity_error"] = p[m:m + 8].copy()
+                m += 8
+        else:
+            chain["output_matrix"] = np.diag(p[m:m + 6])
+            m += 6
         if self.resonance:
             chain["natural_frequency"], chain["damping_ratio"] = p[m], p[m + 1]
             m += 2

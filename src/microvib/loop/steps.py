@@ -45,7 +45,8 @@ def plan_for(rig, target, *, sample_rate: float, duration: float, ramp: float) -
     return plan.time, force_commands(rig.machine, rig.path.compensate(plan.leg_forces, sample_rate))
 
 
-def planned_correction(rig, time, drive, measured, reference, *, band, ramp: float, line_gains=None) -> np.ndarray:
+def planned_correction(rig, time, drive, measured, reference, *, band, ramp: float, line_gains=None,
+                       transform=None) -> np.ndarray:
     """The drive change (n, 6) that makes ``rig`` give a played record's error ``reference - measured``: the
     error in ``band`` (each line by its share of the gain, ``line_gains(f)``, and less its noise) planned
     exactly on the model from rest, through its chain and drive path.
@@ -53,6 +54,10 @@ def planned_correction(rig, time, drive, measured, reference, *, band, ramp: flo
     A line-by-line step, ``H^+(f) E(f)``, takes the record as periodic; near a suspension mode whose ringing
     outlasts the record (1 % damping at 5 Hz rings for 3 s), it is not, and such a step grows the error there.
     Planned in time, the step carries the mode's transient as the model has it.
+
+    ``transform(f, E) -> E'`` (lines in ``band``, (L,) and (L, 6)), optional, maps the error to what the model
+    must be asked for: the machine's response as the plays showed it against the model's
+    (:meth:`~microvib.loop.learnt_response.PlayLearner.series_step`).
     """
     time = np.asarray(time, dtype=float)
     fs = 1.0 / (time[1] - time[0])
@@ -62,7 +67,10 @@ def planned_correction(rig, time, drive, measured, reference, *, band, ramp: flo
     lines = (f >= band[0]) & (f <= band[1]) & (f > 0)
     shares = np.zeros(f.size)
     shares[lines] = 1.0 if line_gains is None else np.clip(line_gains(f[lines]), 0.0, 1.0)
-    error = np.fft.irfft(E * shares[:, None] * _wiener(E, time, drive, measured), n=n, axis=0)
+    E = E * _wiener(E, time, drive, measured)
+    if transform is not None:
+        E[lines] = transform(f[lines], E[lines])
+    error = np.fft.irfft(E * shares[:, None], n=n, axis=0)
     true_error = through_inverse(SampledTarget(time, error), time, lambda fr: rig.measuring_response(fr, fs))
     plan = plan_exact(rig.machine, true_error, sample_rate=fs, duration=float(time[-1] - time[0]), ramp=ramp)
     if rig.machine.actuators is not None:

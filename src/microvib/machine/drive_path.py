@@ -97,7 +97,19 @@ class DrivePath:
 
     def describe(self) -> str:
         what = "a zero-order hold" if self.hold == "zoh" else "no hold"
-        return f"{what}, delay {1e3 * self.delay:+.4g} ms"
+        return f"{what}, delay {format_duration(self.delay)}"
+
+
+def format_duration(seconds: float) -> str:
+    """A signed time in the unit that fits its size: ``+1.15 ms``, ``-65.2 ns``, ``+0 s``."""
+    value = float(seconds)
+    size = abs(value)
+    if size == 0:
+        return "+0 s"
+    for unit, scale in (("s", 1.0), ("ms", 1e-3), ("us", 1e-6), ("ns", 1e-9)):
+        if size >= scale:
+            return f"{value / scale:+.4g} {unit}"
+    return f"{value / 1e-12:+.4g} ps"
 
 
 #: What microvib assumed before paths were declared or fitted: a DAC that holds, no delay.
