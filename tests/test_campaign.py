@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,7 +96,9 @@ def test_the_noise_floor_falls_as_the_root_of_the_length_and_the_campaign_asks_f
 @pytest.mark.slow
 def test_campaign_on_the_example_rig_writes_its_files_and_stops_with_a_reason(tmp_path):
     out = tmp_path / "run"
-    r = CliRunner().invoke(app, ["campaign", "--out", str(out), "--iterations", "3"])
+    data = Path(__file__).resolve().parents[1] / "src" / "microvib" / "data"      # the README's walkthrough
+    r = CliRunner().invoke(app, ["campaign", "--target", str(data / "example_tones.csv"), "--rig",
+                                 str(data / "example_rig.toml"), "--out", str(out), "--iterations", "3"])
     assert r.exit_code == 0, r.output                                 # exit 0: the tolerance is met
     summary = json.loads((out / "summary.json").read_text())
     plays = summary["plays"]

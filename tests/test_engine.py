@@ -23,7 +23,7 @@ DURATION, RAMP = 0.3, 0.1
 def test_engine_frequencies_match_ours(any_model):
     ours = normal_modes(any_model)
     engine = engine_modes(any_model)
-    np.testing.assert_allclose(engine.frequencies_hz, ours.frequencies_hz, rtol=1e-3)
+    np.testing.assert_allclose(engine.frequencies_hz, ours.frequencies_hz, rtol=1e-12)
     assert engine.mode_names == ours.mode_names
 
 

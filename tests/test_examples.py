@@ -18,7 +18,25 @@ def test_a_gallery_example_runs(script, monkeypatch, tmp_path):
     matplotlib.use("Agg")
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", [str(script)])
-    runpy.run_path(str(script), run_name="__main__")
+    names = runpy.run_path(str(script), run_name="__main__")
+    CLAIMS.get(script.stem, lambda names: None)(names)
+
+
+def _loop_on_a_rig(names):
+    """What the example's text says: Table 4 within 0.1 % and 0.1 deg at 10 kHz, in at most four plays, never
+    worse than the design's own plan."""
+    result, settings = names["result"], names["loop"].settings
+    assert settings.sample_rate == 10_000.0
+    best = result.best
+    assert result.stopped.startswith("the tolerance is met"), result.stopped
+    assert best.errors["max_difference_pct"] <= 0.1 and best.errors["max_phase_error_deg"] <= 0.1
+    assert len(result.plays) <= 4
+    design = [p for p in result.plays if p.kind == "design plan"]
+    assert all(best.error <= p.error for p in design)
+
+
+#: Each gallery example's claims, checked on what it computed (its module's names).
+CLAIMS = {"plot_loop_on_a_rig": _loop_on_a_rig}
 
 
 def test_the_gallery_has_its_examples():

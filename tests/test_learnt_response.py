@@ -56,9 +56,9 @@ def test_the_posterior_along_a_played_drive_is_the_measurement():
     learnt = LearntResponse(np.array([10.0, 20.0, 30.0]), prior, np.ones(3))
     u = rng.normal(size=(3, 6)) + 1j * rng.normal(size=(3, 6))
     y = np.einsum("lij,lj->li", H, u)
-    learnt.add(u, y, 1e-12)
+    learnt.add(u, y, (1e-4 * np.abs(y)) ** 2)                  # phasors measured to a part in 1e4
     along = np.einsum("lij,lj->li", learnt.mean, u)
-    assert np.max(np.abs(along - y) / np.abs(y)) < 1e-5
+    assert np.max(np.abs(along - y) / np.abs(y)) < 1e-6
     other = np.linalg.svd(u[:, None, :].conj())[2][:, -1].conj()    # u^H v = 0: a direction the play left out
     kept = np.einsum("lij,lj->li", learnt.mean, other) - np.einsum("lij,lj->li", prior, other)
     assert np.max(np.abs(kept)) < 1e-6 * np.max(np.abs(y))

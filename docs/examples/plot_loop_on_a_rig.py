@@ -2,10 +2,12 @@
 Close the loop on a machine behind a DAC it was not told of
 ===========================================================
 
-A machine drawn as built from the example tolerances, played behind a smooth DAC that is 1.2 ms late (24
-samples: 108 degrees at 250 Hz), on a plate with a sensor resonance, noise and cross talk. The design assumes
-a hold and no delay. The loop excites, finds the path and the mechanics, refuses nothing (the fit is
-credible), plans on the calibrated model and corrects until Table 4 is within 0.1 % and 0.1 degree.
+A machine drawn as built from the example tolerances, played at 10 kHz behind a smooth DAC that is 1.2 ms
+late (12 samples: 108 degrees at 250 Hz), on a plate with a sensor resonance, noise and cross talk. The design
+assumes a hold and no delay. The loop excites, finds the path, the mechanics and each sensor channel's
+sensitivity, says whether it trusts the fit, and corrects with the response it learns from its own plays
+until Table 4 is within 0.1 % and 0.1 degree (``tests/test_examples.py`` checks that it does, in at most
+four plays, and that the result is never worse than the design's own plan).
 """
 
 import dataclasses

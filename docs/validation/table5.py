@@ -20,10 +20,13 @@ if __name__ == "__main__":
     printed = _paper_table5()
     rows.append(("paper, ADAMS co-simulation (printed)", f"{np.nanmax(np.abs(printed[:, 1:])):.3g} %", "–", "–"))
     comparisons = {}
-    paper = plan_paper(model, target, sample_rate=SAMPLE_RATE, duration=DURATION, ramp=RAMP)
-    run = simulate(model, DriveSignal(paper.time, paper.leg_forces), paper.time, integrator="reference", rtol=1e-10)
-    comparisons["paper's method (eqs. 61-72) re-run in our simulation"] = compare_tones(target, run.time, run.wrench,
-                                                                                        ramp=RAMP)
+    for ramp, how in ((0.0, "tones started abruptly, as printed and as `microvib reproduce` runs it"),
+                      (RAMP, f"tones ramped in over {RAMP:g} s")):
+        paper = plan_paper(model, target, sample_rate=SAMPLE_RATE, duration=DURATION, ramp=ramp)
+        run = simulate(model, DriveSignal(paper.time, paper.leg_forces), paper.time, integrator="reference",
+                       rtol=1e-10)
+        comparisons[f"paper's method (eqs. 61-72) re-run in our simulation, {how}"] = compare_tones(
+            target, run.time, run.wrench, ramp=RAMP)
     plan = plan_exact(model, target, sample_rate=SAMPLE_RATE, duration=DURATION, ramp=RAMP)
     run = simulate(model, DriveSignal(plan.time, plan.leg_forces), plan.time, integrator="reference", rtol=1e-12)
     comparisons["microvib exact plan, our simulation"] = compare_tones(target, run.time, run.wrench, ramp=RAMP)

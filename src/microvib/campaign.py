@@ -269,7 +269,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
                                                     orders))
     folder.wrote("report.html")
     folder.finish()
-    progress(f"{result.stopped}; wrote {out / 'summary.json'} and {out / 'report.html'}")
+    progress(f"wrote {out / 'summary.json'} and {out / 'report.html'}")
     return summary
 
 

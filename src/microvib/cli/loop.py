@@ -302,11 +302,11 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     typer.echo(f"{report}; wrote {out}")
 
 
-@app.command(short_help="The whole loop on a machine: excite ... iterate, every file kept.")
 #: ``campaign``'s exit status when its plays ended without meeting the tolerance (the best drive kept).
 TOLERANCE_NOT_MET = 3
 
 
+@app.command(short_help="The whole loop on a machine: excite ... iterate, every file kept.")
 @user_errors
 def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folder for every drive, measurement, "
                                       "the FRF, the calibrated model, summary.json and report.html (new or empty)."),

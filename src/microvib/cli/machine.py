@@ -98,7 +98,7 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
     if raw is not None and rig.plate is None:
         raise RequestError("raw", "this rig measures the wrench itself (no [measurement.plate]): no raw channels")
     reader = SeriesReader(drive, drive_columns(rig.machine))
-    saturated, latency = 0, 0
+    saturated, latency, step = 0, 0, None
     with _progress_bar(reader.rows, "rig", unit="samples") as bar, \
             SeriesWriter(out, CHANNELS, rows=reader.rows) as writer, contextlib.ExitStack() as stack:
         raw_writer = stack.enter_context(SeriesWriter(raw, PLATE_CHANNELS, rows=reader.rows)) if raw else None
@@ -107,6 +107,8 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
             if raw_writer is not None:
                 raw_writer.write(piece.time, piece.raw)
             saturated, latency = saturated + piece.saturated_samples, piece.latency_samples
+            if piece.time.size > 1:
+                step = float(piece.time[1] - piece.time[0])
             bar.update(piece.time.size)
     from ..files import read_sidecar
     drive_meta = read_sidecar(drive)
@@ -119,6 +121,10 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
     _write_sidecar(out, meta)
     note = f"; {saturated} drive samples clipped at max_force" if saturated else ""
     typer.echo(f"wrote {out}: {reader.rows} samples{note}")
+    if step is not None and rig.anti_alias_hz is not None and rig.anti_alias_hz >= 0.5 / step:
+        typer.echo(f"warning: the record aliases: the chain's anti-alias filter ({rig.anti_alias_hz:g} Hz) lies at "
+                   f"or above the Nyquist frequency of the drive's rate ({0.5 / step:g} Hz), so what the wrench "
+                   "holds between them folds back into the band, as on hardware", err=True)
 
 
 @rig_app.command("draw", short_help="Draw a machine as built from a design and its tolerances.")

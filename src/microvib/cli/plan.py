@@ -54,6 +54,8 @@ def plan(out: Path = typer.Option(..., "--out", dir_okay=False,
     from ..files import write_planned_drive
 
     _check_outputs({"--config": config, "--target": target}, out)
+    from ..planning import PlanRequest as _Request
+    _Request(sample_rate, duration, ramp)       # the grid's options refused before anything is said
     loaded = load_model(config)
     tgt = _load_target(target, loaded.simulator)
     if through_chain:

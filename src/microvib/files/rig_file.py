@@ -189,6 +189,8 @@ def draw_rig(design: LoadedModel, tolerances_path, seed: int) -> DrawnRig:
                 raise ModelError(f"tolerances.{key}", f"the [measurement] table declares no {key} to vary",
                                  source)
             measurement[key] = float(measurement[key]) * (1 + spread(key))
+    if measurement:     # each machine its own noise (drawn last: the other draws stay those of earlier files)
+        measurement["seed"] = int(rng.integers(2**31 - 1))
     coils = sim.actuators
     gain_of = ({"force_gain": gains} if coils is None        # a force drive: the legs' gains
                else {"actuators": dataclasses.replace(coils, force_constant=coils.force_constant * gains)})
