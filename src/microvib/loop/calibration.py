@@ -463,12 +463,20 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
         from_design = starts[0].copy()
         from_design[:shape.mechanical] = shape.start[:shape.mechanical]
         starts.insert(0, from_design)
+        design_start = shape.start.copy()          # the whole design, chain included, the short fit's delay
+        design_start[-1] = starts[-1][-1]
+        starts.append(design_start)
+
+    def bound_count(z) -> int:
+        return int(np.count_nonzero(shape.prior & ((z <= shape.lower + 1e-3) | (z >= shape.upper - 1e-3))))
+
     solution = fit(shape, starts[0], max_iterations)
-    for other in starts[1:]:           # a fit that explains the data badly: the other start, the better kept
-        if chi_square(shape, solution.x) <= 0.5 * MAX_REDUCED_CHI_SQUARE:
-            break
+    for other in starts[1:]:           # a fit that explains the data badly, or leans on a bound: another start,
+        if chi_square(shape, solution.x) <= 0.5 * MAX_REDUCED_CHI_SQUARE and not bound_count(solution.x):
+            break                      # the better kept (fewer parameters on their bounds, then the chi-square)
         again = fit(shape, other, max(10, max_iterations // 2))
-        if chi_square(shape, again.x) < chi_square(shape, solution.x):
+        if (bound_count(again.x), chi_square(shape, again.x)) < (bound_count(solution.x),
+                                                                 chi_square(shape, solution.x)):
             solution = again
     if f.size:
         structure = residual_structure(f, H, shape.rig(solution.x).response(f, sample_rate), weight)
