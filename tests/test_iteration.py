@@ -59,9 +59,42 @@ def test_iterate_refuses_a_diverging_step(tmp_path):
     meta["iteration"]["max_error_pct_before"] = 1e-6            # as if the last step had left almost nothing
     (tmp_path / "d1.json").write_text(json.dumps(meta))
     _play(runner, rig, tmp_path / "d1.npy", tmp_path / "m1.npy")
+    (tmp_path / "m0.npy").rename(tmp_path / "gone.npy")         # the play before it is not to be had
     r = runner.invoke(app, ["iterate", "--drive", str(tmp_path / "d1.npy"), "--measured", str(tmp_path / "m1.npy"),
                             "--out", str(tmp_path / "d2.npy")])
     assert r.exit_code == 2 and "diverges" in r.output and not (tmp_path / "d2.npy").exists()
+
+
+def test_iterate_steps_from_the_best_play_with_what_every_play_taught(tmp_path):
+    """With the earlier plays' files named by the sidecars, a play that came out worse is not refused: half a
+    step is taken from the best play's drive, with the response learnt from all of them, and it is better."""
+    runner = CliRunner()
+    rig, drive = _plan_and_play(runner, tmp_path, 0.4)
+    _play(runner, rig, drive, tmp_path / "m0.npy")
+    paths = [drive]
+    for k, gain in enumerate(("1.0", "1.5")):           # a good step, then one that overshoots past the best
+        nxt = tmp_path / f"d{k + 1}.npy"
+        r = runner.invoke(app, ["iterate", "--drive", str(paths[-1]), "--measured", str(tmp_path / f"m{k}.npy"),
+                                "--gain", gain, "--out", str(nxt)])
+        assert r.exit_code == 0, r.output
+        _play(runner, rig, nxt, tmp_path / f"m{k + 1}.npy")
+        paths.append(nxt)
+    errors = []
+    for k in range(3):
+        r = runner.invoke(app, ["compare", "--wrench", str(tmp_path / f"m{k}.npy"), "--json"])
+        errors.append(json.loads(r.stdout)["max_vector_error_pct"])
+    r = runner.invoke(app, ["iterate", "--drive", str(paths[-1]), "--measured", str(tmp_path / "m2.npy"),
+                            "--out", str(tmp_path / "d3.npy")])
+    assert r.exit_code == 0, r.output
+    record = json.loads((tmp_path / "d3.json").read_text())["iteration"]
+    assert record["learnt_from_plays"] == 3 and "learnt the response from 3 plays" in r.output
+    best = int(np.argmin(errors)) + 1
+    assert record["stepped_from_play"] == best
+    if best < 3:
+        assert "half a step from that play's drive" in r.output
+    _play(runner, rig, tmp_path / "d3.npy", tmp_path / "m3.npy")
+    r = runner.invoke(app, ["compare", "--wrench", str(tmp_path / "m3.npy"), "--json"])
+    assert json.loads(r.stdout)["max_vector_error_pct"] < min(errors), (errors, r.stdout)
 
 
 def test_plan_through_the_declared_chain_gives_the_target_as_the_chain_shows_it(tmp_path):

@@ -237,16 +237,22 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
                                                                "(time series); when omitted, where the target has "
                                                                "content (all but 1e-8 of its energy) and the "
                                                                "response is known.")):
-    """One drive correction, d_k+1 = d_k + B H^+ (r - y_k), tone by tone or line by line.
+    """One drive correction, d_k+1 = d_k + B b H^+ (r - y_k), as campaign steps.
 
-    Tone targets (tone tables, constant-speed wheels) are corrected tone by
+    H is learnt from this play and every earlier one that the drives'
+    sidecars name (each drive iterate writes records the drive and
+    measurement it came from), with the model's or --frf's response as the
+    prior; b is each line's share from that response's uncertainty. The step
+    is taken from the best of those plays: where the latest is worse, half a
+    step from the best play's drive, with a note. Tone targets (tone tables, constant-speed wheels) are corrected tone by
     tone; time series and wheel run-ups line by line of the record's Fourier
     transform. Prints the error before the step (per tone and channel; or
     each channel's RMS error and TRAC, with the error spectrum in the
-    sidecar) and records it in the new drive's sidecar; refuses a step whose
-    error grew since the last one (the loop diverges, or stalls at the noise
-    floor: within four times the measurement's noise), notes a step that
-    gained less than a tenth, and refuses any drive beyond the limits.
+    sidecar) and records it in the new drive's sidecar; without the earlier
+    plays' files, refuses a step whose error grew since the last one (the
+    loop diverges, or stalls at the noise floor: within four times the
+    measurement's noise), notes a step that gained less than a tenth, and
+    refuses any drive beyond the limits.
     Without --frf the response is the model's, through the measuring chain
     its file declares.
 
@@ -286,9 +292,13 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
         from ..files import read_frf
         frf_data = read_frf(frf_file)
     previous_meta = drive_meta.get("iteration") or {}
+    history = _earlier_plays(drive, model)
     step = iterate_drive(tgt, time, d, y, ramp=ramp, rig=model_rig(loaded), frf=frf_data, band=band, gain=gain,
-                         rcond=rcond, previous_error=previous_meta.get("max_error_pct_before"))
+                         rcond=rcond, previous_error=previous_meta.get("max_error_pct_before"), history=history)
     record, report = step.record, step.report
+    if history:
+        typer.echo(f"learnt the response from {len(history) + 1} plays (this one and the {len(history)} before it "
+                   f"that the drives' sidecars name); stepped from play {record['stepped_from_play']}", err=True)
     if step.note is not None:
         typer.echo(f"note: {step.note}", err=True)
     check_drive_limits(model, time, step.drive)
@@ -300,6 +310,25 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
                           "step": int(previous_meta.get("step", 0)) + 1}}
     _write_sidecar(out, meta)
     typer.echo(f"{report}; wrote {out}")
+
+
+def _earlier_plays(drive: Path, model, limit: int = 16) -> list:
+    """The plays before ``drive`` that its sidecar names, oldest first, as ``(time, drive, measured)``: each
+    drive ``iterate`` writes records the drive and measurement it stepped from. The chain ends at a drive that
+    ``iterate`` did not write, or whose files are gone or do not belong together."""
+    from ..files import read_played, read_sidecar
+    plays = []
+    meta = read_sidecar(drive)
+    while len(plays) < limit and meta.get("method") == "iterated":
+        before, measured = Path(str(meta.get("drive", ""))), Path(str(meta.get("measured", "")))
+        if not (before.is_file() and measured.is_file()):
+            break
+        try:
+            plays.append(read_played(before, measured, model))
+        except MicrovibError:
+            break
+        meta = read_sidecar(before)
+    return plays[::-1]
 
 
 #: ``campaign``'s exit status when its plays ended without meeting the tolerance (the best drive kept).

@@ -135,6 +135,37 @@ class LearntResponse:
             return np.where(norm > 0, np.sqrt(total) / norm, np.inf)
 
 
+def tone_record(time, drive, measured, frequencies, ramp: float):
+    """A tone play as data: the drive's and the measurement's phasors (k, 6) at ``frequencies`` over the steady
+    window (``ramp`` [s] in from each end), and each measured phasor's noise variance ``E|n|^2`` (6,)."""
+    from ..disturbance.spectrum import extract_tones
+    time = np.asarray(time, dtype=float)
+    window = (time[0] + ramp, time[-1] - ramp)
+    u = extract_tones(time, drive, frequencies, window)
+    y, sigma = extract_tones(time, measured, frequencies, window, return_noise=True)
+    return u, y, 2.0 * sigma**2             # a complex phasor's E|n|^2: two components of sigma^2
+
+
+def series_record(time, drive, measured, band):
+    """A series play as data: its DFT lines in ``band`` (L,), the drive's and the measurement's transforms
+    there (L, 6), each line's noise variance ``E|n|^2`` (6,), and the mask of the lines in the record's
+    ``rfft`` (the white noise's density read off the quiet lines, :func:`~.records.quiet_noise_density`)."""
+    from .records import quiet_noise_density
+    time = np.asarray(time, dtype=float)
+    n = time.size
+    fs = 1.0 / (time[1] - time[0])
+    f = np.fft.rfftfreq(n, 1.0 / fs)
+    lines = (f >= band[0]) & (f <= band[1]) & (f > 0)
+    U = np.fft.rfft(np.asarray(drive, dtype=float), axis=0)[lines]
+    Y = np.fft.rfft(np.asarray(measured, dtype=float), axis=0)[lines]
+    density = quiet_noise_density(time, drive, measured)
+    if np.all(np.isfinite(density)):
+        var = n * fs * density**2 / 2                  # E|Y|^2 of white noise of one-sided density S
+    else:                                              # nothing quiet to read it from: a part in a thousand
+        var = (1e-3 * np.sqrt(np.mean(np.abs(Y) ** 2, axis=0))) ** 2
+    return f[lines], U, Y, var, lines
+
+
 class PlayLearner:
     """A :class:`~.closed_loop.ClosedLoop`'s responses learnt from its plays, and the steps made with them.
 
@@ -202,27 +233,12 @@ class PlayLearner:
     # --- the plays' phasors --------------------------------------------------------------------------
 
     def _tone_phasors(self, play):
-        from ..disturbance.spectrum import extract_tones
-        ramp = self.loop.settings.ramp
-        window = (play.time[0] + ramp, play.time[-1] - ramp)
         f = self.loop.target.frequencies
-        u = extract_tones(play.time, play.drive, f, window)
-        y, sigma = extract_tones(play.time, play.measured, f, window, return_noise=True)
-        return f, u, y, 2.0 * sigma**2          # a complex phasor's E|n|^2: two components of sigma^2
+        return (f, *tone_record(play.time, play.drive, play.measured, f, self.loop.settings.ramp))
 
     def _series_lines(self, play, band):
-        from .records import quiet_noise_density
-        n = play.time.size
-        fs = self.loop.settings.sample_rate
-        f = np.fft.rfftfreq(n, 1.0 / fs)
-        lines = (f >= band[0]) & (f <= band[1]) & (f > 0)
-        U = np.fft.rfft(play.drive, axis=0)[lines]
-        Y = np.fft.rfft(play.measured, axis=0)[lines]
-        density = quiet_noise_density(play.time, play.drive, play.measured)
-        if np.all(np.isfinite(density)):
-            var = n * fs * density**2 / 2                  # E|Y|^2 of white noise of one-sided density S
-        else:                                              # nothing quiet to read it from: a part in a thousand
-            var = (1e-3 * np.sqrt(np.mean(np.abs(Y) ** 2, axis=0))) ** 2
+        fl, U, Y, var, lines = series_record(play.time, play.drive, play.measured, band)
+        f = np.fft.rfftfreq(play.time.size, 1.0 / self.loop.settings.sample_rate)
         return f, lines, U, Y, var
 
     def add(self, play) -> None:

@@ -14,7 +14,7 @@ from ..errors import MicrovibError
 from ..planning import plan_exact
 from ..planning.commands import commands_for_plan, force_commands
 from ..planning.request import ramped_over
-from .iteration import SHRINK, series_correction, stop_reason, through_inverse, tone_correction
+from .iteration import SHRINK, ramped_tones, stop_reason, through_inverse
 
 #: Tone drives are made long enough for the noise on the weakest tone, one sigma, to be this many times
 #: below the tolerance: the error of a corrected drive is its own play's noise and the noise the correction
@@ -137,25 +137,32 @@ class Iteration:
 
 
 def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=None, band=None, gain: float = 1.0,
-                  rcond: float = 1e-3, previous_error: float | None = None) -> Iteration:
-    """The corrected drive ``d + B H^+ (r - y)`` of one played drive, as :meth:`ClosedLoop.step` corrects.
+                  rcond: float = 1e-3, previous_error: float | None = None, history=()) -> Iteration:
+    """The corrected drive of a played drive, stepped as :class:`~.closed_loop.ClosedLoop` steps.
 
-    Tone targets are corrected tone by tone; a time series or a run-up by the exact plan of its error on
-    ``rig`` (:func:`planned_correction`), or, with an identified ``frf``, line by line. ``frf`` (a dict with
-    ``frequency_hz`` and ``H``) takes the place of ``rig``'s response where given.
+    Every play given, ``history`` (earlier ``(time, drive, measured)`` of the same target and length, oldest
+    first) and this one, teaches the response at the target's lines (:mod:`.learnt_response`), with ``rig``'s
+    response or an identified ``frf`` (a dict with ``frequency_hz``, ``H`` and optionally ``standard_error``)
+    as the prior. The step is taken from the best of those plays: tones tone by tone, ``d + B b H^+ (r - y)``;
+    a time series or a run-up by the exact plan of its error on ``rig`` (:func:`planned_correction`: the
+    suspension modes' transients as the model has them), asked for what the learnt response says the machine
+    needs, with ``rig``'s response as the prior, uncertain where an ``frf`` disagrees with it. Where the latest play is
+    worse than the best, half that step is taken from the best play's drive, and the note says so.
 
     Raises
     ------
     MicrovibError
-        When the error grew since ``previous_error`` (a step from a worse drive) beyond the noise.
+        Without earlier plays, when the error grew since ``previous_error`` (a step from a worse drive) beyond
+        the noise: no step can be made from a better drive that is not given.
     """
     from .iteration import frf_tone_response, series_noise_floor_pct
+    from .learnt_response import LearntResponse, series_record, tone_record
     from ..disturbance.targets import CHANNELS
     time = np.asarray(time, dtype=float)
     fs = 1.0 / (time[1] - time[0])
     if frf is not None:
         lines = np.nonzero(np.all(np.isfinite(frf["H"]), axis=(1, 2)))[0]
-        frf = {k: np.asarray(frf[k])[lines] for k in ("frequency_hz", "H")}
+        frf = {k: np.asarray(frf[k])[lines] for k in ("frequency_hz", "H", "standard_error") if k in frf}
         if frf["frequency_hz"].size < 2:
             raise MicrovibError("the identified response has fewer than two finite lines")
 
@@ -166,16 +173,47 @@ def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=N
         def response_at(f):
             return rig.response(f, fs)
         known = (0.0, 0.45 * fs)
+
+    def prior_uncertainty(f):
+        """The prior's relative uncertainty: three of the identified response's standard errors, or a model's
+        :data:`MODEL_UNCERTAINTY`."""
+        if frf is None or "standard_error" not in frf:
+            return np.full(np.size(f), MODEL_UNCERTAINTY)
+        fl = frf["frequency_hz"]
+        ratio = 3 * np.linalg.norm(np.nan_to_num(frf["standard_error"]), ord=2, axis=(1, 2)) / \
+            np.linalg.norm(frf["H"], ord=2, axis=(1, 2))
+        return np.interp(f, fl, ratio)
+    plays = [(np.asarray(t, dtype=float), np.asarray(d, dtype=float), np.asarray(y, dtype=float))
+             for t, d, y in history if np.shape(t) == time.shape and np.allclose(t, time)]
+    plays.append((time, np.asarray(drive, dtype=float), np.asarray(measured, dtype=float)))
     if isinstance(target, ToneTable):
-        step = tone_correction(target, time, drive, measured, response_at(target.frequencies), ramp=ramp, gain=gain,
-                               rcond=rcond)
-        error, floor = step.max_error_pct, step.noise_floor_pct
+        f = target.frequencies
+        r = target.amplitudes * np.exp(1j * target.phases)
+        learnt = LearntResponse(f, response_at(f), prior_uncertainty(f))
+        seen = []
+        for t, d, y in plays:
+            u, phasors, var = tone_record(t, d, y, f, ramp)
+            learnt.add(u, phasors, var)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                pct = np.where(np.abs(r) > 0, 100 * np.abs(r - phasors) / np.abs(r), np.nan)
+                floor_pct = np.where(np.abs(r) > 0, 100 * np.sqrt(var / 2)[None, :] / np.abs(r), np.nan)
+            seen.append((float(np.nanmax(pct)), pct, float(np.nanmax(floor_pct)), phasors, var))
+        best = int(np.argmin([v[0] for v in seen]))
+        error, error_pct, floor = seen[-1][0], seen[-1][1], seen[-1][2]
+        e = r - seen[best][3]
+        with np.errstate(divide="ignore", invalid="ignore"):     # what of the error is clearly not noise
+            e = e * np.nan_to_num(np.clip(1.0 - SHRINK * seen[best][4][None, :] / np.abs(e) ** 2, 0.0, 1.0))
+        delta, share, _ = learnt.step(e, rcond=rcond)
+        factor = gain * share * (0.5 if best < len(plays) - 1 else 1.0)
+        t_b, d_b, _ = plays[best]
+        new = d_b + ramped_tones(f, factor[:, None] * delta, t_b, ramp)
+        sv = np.linalg.svd(learnt.mean, compute_uv=False)
         record = {"max_error_pct_before": error, "noise_floor_pct": floor,
-                  "error_pct_before": np.where(np.isfinite(step.error_pct), step.error_pct, -1).tolist(),
-                  "dropped_singular_values": step.dropped_singular_values}
+                  "error_pct_before": np.where(np.isfinite(error_pct), error_pct, -1).tolist(),
+                  "dropped_singular_values": int(np.count_nonzero(sv < rcond * sv[:, :1]))}
         report = f"error before the step: {error:.4g} % (largest over tones and channels; the noise is " \
                  f"{floor:.2g} % on the weakest tone)"
-        new = step.drive
+        errors = [v[0] for v in seen]
     else:
         reference = ramped_over(target, time, ramp)
         if band is None:       # where the target has content and the response is known
@@ -184,31 +222,66 @@ def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=N
                                                            min(known[1], 0.45 * fs)))
             except ValueError as exc:
                 raise MicrovibError(f"{exc}, where the response is known: give --band") from None
-        comparison = compare_series(time, reference, measured, band=band, ramp=ramp)
-        if frf is None:
-            new = np.asarray(drive, dtype=float) + gain * planned_correction(rig, time, drive, measured, reference,
-                                                                            band=band, ramp=ramp)
-            dropped = 0
-        else:
-            step = series_correction(time, drive, measured, reference, response_at, band=band, gain=gain, rcond=rcond)
-            new, dropped = step.drive, step.dropped_singular_values
+        comparisons = [compare_series(t, reference, y, band=band, ramp=ramp) for t, _, y in plays]
+        errors = [float(np.nanmax(c.rms_error_pct)) for c in comparisons]
+        best = int(np.argmin(errors))
+        fl = series_record(*plays[-1], band)[0]
+        model = rig.response(fl, fs)                  # a series is planned on the model, its modes' transients
+        uncertainty = np.full(fl.size, MODEL_UNCERTAINTY)
+        if frf is not None:                           # where the identified response disagrees with the model
+            inside = (fl >= known[0]) & (fl <= known[1])
+            if np.any(inside):
+                H = response_at(fl[inside])
+                gap = np.linalg.norm(H - model[inside], ord=2, axis=(1, 2)) / np.linalg.norm(model[inside], ord=2,
+                                                                                            axis=(1, 2))
+                uncertainty[inside] = np.maximum(uncertainty[inside], gap)
+        learnt = LearntResponse(fl, model, uncertainty)
+        for t, d, y in plays:
+            _, U, Y, var, _ = series_record(t, d, y, band)
+            learnt.add(U, Y, var)
+        t_b, d_b, y_b = plays[best]
+        E_all = np.fft.rfft(reference - y_b, axis=0)
+        mask = series_record(t_b, d_b, y_b, band)[4]
+        E = (E_all * _wiener(E_all, t_b, d_b, y_b))[mask]
+        delta, share, _ = learnt.step(E, rcond=rcond)
+        factor = gain * (0.5 if best < len(plays) - 1 else 1.0)
+        change = planned_correction(rig, t_b, d_b, y_b, reference, band=band, ramp=ramp,
+                                    line_gains=lambda lines: np.interp(lines, fl, share),
+                                    transform=lambda lines, err: np.einsum("lij,lj->li", learnt.prior,
+                                                                           learnt.step(err, rcond=rcond)[0]))
+        new = d_b + factor * change
+        comparison = comparisons[-1]
+        sv = np.linalg.svd(learnt.mean, compute_uv=False)
         f, spectrum = comparison.frequencies, comparison.error_amplitude
         keep = np.arange(f.size)[:: max(1, f.size // 400)]
-        error = float(np.nanmax(comparison.rms_error_pct))
+        error = errors[-1]
         floor = series_noise_floor_pct(reference, measured, fs, band, drive=drive)
         record = {"max_error_pct_before": error, "noise_floor_pct": floor,
                   "rms_error_pct_before": comparison.rms_error_pct.tolist(), "trac_before": comparison.trac.tolist(),
-                  "band_hz": [float(band[0]), float(band[1])], "dropped_singular_values": dropped,
+                  "band_hz": [float(band[0]), float(band[1])],
+                  "dropped_singular_values": int(np.count_nonzero(sv < rcond * sv[:, :1])),
                   "error_spectrum": {"frequency_hz": f[keep].tolist(), "amplitude": spectrum[keep].tolist()}}
         report = ("error before the step: RMS " + ", ".join(f"{c} {e:.3g} %" for c, e in zip(CHANNELS,
                                                                                            comparison.rms_error_pct))
                   + "; TRAC " + ", ".join(f"{t:.6f}" for t in comparison.trac))
+    record["learnt_from_plays"] = len(plays)
+    record["stepped_from_play"] = best + 1
     reason = stop_reason(error, previous_error, floor)
-    if reason is not None and (reason[0] == "diverges" or (reason[0] == "floor" and error > previous_error)):
-        raise MicrovibError(reason[1])                  # a step from a worse drive: refused
+    note = None if reason is None else reason[1]
+    if len(plays) == 1:
+        if reason is not None and (reason[0] == "diverges" or (reason[0] == "floor" and error > previous_error)):
+            raise MicrovibError(reason[1])              # a step from a worse drive, and no better one given
+    elif best < len(plays) - 1:
+        note = (f"the latest play ({errors[-1]:.4g} %) is worse than play {best + 1} of {len(plays)} "
+                f"({errors[best]:.4g} %): half a step from that play's drive, with the response learnt from all "
+                f"{len(plays)}")
     if not np.all(np.isfinite(new)):
         raise MicrovibError("the corrected drive is not finite (a degenerate response?); nothing written")
-    return Iteration(new, error, floor, record, report, None if reason is None else reason[1])
+    return Iteration(new, error, floor, record, report, note)
+
+
+#: A model's response as the prior of a hand step (``microvib iterate --config``): good to a few per cent.
+MODEL_UNCERTAINTY = 0.05
 
 
 class GainMemory:
