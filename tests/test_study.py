@@ -97,8 +97,24 @@ def test_the_report_ranks_the_tolerances_and_counts_the_budget(tmp_path):
     assert r.exit_code == 0, r.output
     assert "max_difference_pct: P50" in r.output
     report = (tmp_path / "s" / "report.html").read_text()
-    assert "Which tolerance drives each figure" in report and "rho" in report
+    assert "Which tolerance drives each figure" in report and "Not ranked: 8 machines are too few" in report
     assert "max_difference_pct &lt;= 6" in report and " of 8" in report
+
+
+def test_the_rankings_interval_covers_the_true_rank_correlation_95_times_in_100():
+    """Bivariate normal pairs of correlation 0.6 (rank correlation 6/pi asin(0.3)): the stated 95 % interval of
+    Spearman's rho from 40 pairs covers it in 95 +- 2.5 % of 600 seeded draws."""
+    from scipy.stats import spearmanr
+    from microvib.study.summary import rho_interval
+    rng = np.random.default_rng(5)
+    true = 6 / np.pi * np.arcsin(0.3)
+    covered = 0
+    for _ in range(600):
+        x = rng.normal(size=40)
+        y = 0.6 * x + 0.8 * rng.normal(size=40)
+        lo, hi = rho_interval(spearmanr(x, y)[0], 40)
+        covered += lo <= true <= hi
+    assert abs(covered / 600 - 0.95) < 0.025, covered
 
 
 def test_a_study_refuses_what_it_cannot_run(tmp_path):

@@ -157,9 +157,10 @@ def _load_model_and_rig(path, text: str | None = None, source: str | None = None
 def _check_keys(values: dict) -> None:
     for section, body in values.items():
         if section not in SCHEMA:
-            hint = difflib.get_close_matches(section, SCHEMA, n=1)
+            known = [*SCHEMA, "measurement"]       # [measurement] is read beside the machine's sections
+            hint = difflib.get_close_matches(section, known, n=1)
             raise ModelError(section, "unknown section" + (f" (did you mean [{hint[0]}]?)" if hint else "")
-                             + f"; sections are {', '.join('[' + s + ']' for s in SCHEMA)}")
+                             + f"; sections are {', '.join('[' + s + ']' for s in known)}")
         if not isinstance(body, dict):
             raise ModelError(section, "must be a table ([section] header)")
         refuse_unknown(body, SCHEMA[section], section)

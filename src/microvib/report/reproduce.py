@@ -37,7 +37,10 @@ def _table(header, rows, fmt="{:.4g}") -> str:
             return html.escape(v)
         if v is None or (isinstance(v, float) and not np.isfinite(v)):
             return "–"
-        return fmt.format(v)
+        text = fmt.format(v)
+        if text.lstrip("-").strip("0.") == "":       # a rounded zero: no sign, no run of digits
+            return "0"
+        return text
     out = ["<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr>"]
     out += ["<tr>" + "".join(f"<td>{cell(v)}</td>" for v in row) + "</tr>" for row in rows]
     return "\n".join(out) + "</table>"
@@ -211,7 +214,7 @@ target frequencies. Wall time {summary['wall_s']:.0f} s.</p>
 <p>Paper: ADAMS co-simulation as printed. Paper's method re-run: eqs. 61–72 as printed (linear Θ, double time
 integration from rest, abrupt start) in our nonlinear simulation; its error comes from the drift of the double
 integral. Exact: microvib's exact plan in our simulation and in the MuJoCo engine. Phase errors in degrees.</p>
-{_table(["f [Hz]", "channel", "paper printed", "paper's method re-run", "exact, microvib", "exact, MuJoCo", "phase, microvib [°]", "phase, MuJoCo [°]"], t5_rows, "{:.5f}")}
+{_table(["f [Hz]", "channel", "paper printed", "paper's method re-run", "exact, microvib", "exact, MuJoCo", "phase, microvib [°]", "phase, MuJoCo [°]"], t5_rows, "{:.3g}")}
 <p>Cross-axis leakage (amplitude where the target is zero, % of the largest target at that frequency):</p>
 {_table(["run", "max leakage [%]"], leak, "{:.3g}")}
 <h2>Drive: leg forces and strokes</h2>

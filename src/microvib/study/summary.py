@@ -72,8 +72,24 @@ def within_budget(values: np.ndarray, sense: str, limit: float) -> tuple[int, in
     return int(np.sum(v <= limit if sense == "<=" else v >= limit)), int(v.size)
 
 
+#: Fewer machines than this cannot rank tolerances: a rank correlation's 95 % interval is then about +-0.45 wide.
+MIN_RANK_SAMPLE = 20
+
+
+def rho_interval(rho: float, n: int, level: float = 0.95) -> tuple[float, float]:
+    """The ``level`` confidence interval of a Spearman correlation ``rho`` from ``n`` pairs: Fisher's ``z`` with
+    the Bonett-Wright standard error ``sqrt((1 + rho^2 / 2) / (n - 3))``."""
+    from scipy.stats import norm
+    if n <= 3:
+        return -1.0, 1.0
+    z = np.arctanh(np.clip(rho, -0.999999, 0.999999))
+    half = norm.ppf(0.5 + level / 2) * np.sqrt((1 + rho**2 / 2) / (n - 3))
+    return float(np.tanh(z - half)), float(np.tanh(z + half))
+
+
 def tolerance_ranking(table, drawn_columns, figure) -> list[tuple[str, float, float]]:
-    """``(drawn column, Spearman's rho of |drawn| with the figure, its p-value)``, strongest first."""
+    """``(drawn column, Spearman's rho of |drawn| with the figure, its p-value)``, strongest first (the
+    machines counted by :func:`numeric`; see :data:`MIN_RANK_SAMPLE` and :func:`rho_interval`)."""
     from scipy.stats import spearmanr
     y = numeric(table, figure)
     out = []
@@ -119,13 +135,26 @@ def write_report(path, table, identity, key_columns, drawn_columns, figures, bud
             ok, n = within_budget(numeric(table, name), sense, limit)
             rows.append([f"{name} {sense} {limit:g}", f"{ok} of {n}", _fmt(ok / n if n else math.nan)])
         parts.append("<h2>Within budget</h2>" + _html_table(["budget", "machines", "fraction"], rows))
-    if drawn_columns:
+    if drawn_columns and len(table) < MIN_RANK_SAMPLE:
+        parts.append(f"<h2>Which tolerance drives each figure</h2><p>Not ranked: {len(table)} machines are too few "
+                     f"(at least {MIN_RANK_SAMPLE}; below that a rank correlation's 95 % interval is wider than "
+                     "+-0.45, and the strongest of several tolerances is often chance).</p>")
+    elif drawn_columns:
         rows = []
+        alpha = 0.05 / max(len(drawn_columns), 1)           # Bonferroni over the tolerances ranked
         for f in numeric_figures:
             ranking = tolerance_ranking(table, drawn_columns, f)
-            rows.append([f] + [f"{name} (rho {rho:+.2f}, p {p:.1e})" for name, rho, p in ranking[:3]])
+            n = int(np.isfinite(numeric(table, f)).sum())
+            cells = []
+            for name, rho, p in ranking[:3]:
+                lo, hi = rho_interval(rho, n)
+                cells.append(f"{name} (rho {rho:+.2f}, 95 % [{lo:+.2f}, {hi:+.2f}], p {p:.1e}"
+                             + (")" if p <= alpha else "; not significant)"))
+            rows.append([f] + cells)
         parts.append("<h2>Which tolerance drives each figure</h2><p>Spearman's rank correlation of each drawn "
-                     "deviation's magnitude with the figure, strongest first: tighten the first.</p>"
+                     "deviation's magnitude with the figure, strongest first, with its 95 % interval: tighten the "
+                     f"first. \"Not significant\": p above {alpha:.2g} (0.05 over the {len(drawn_columns)} "
+                     "tolerances), which chance alone gives.</p>"
                      + _html_table(["figure", "first", "second", "third"], rows))
     for f in numeric_figures:
         parts.append(img(distribution_figure(numeric(table, f), f), f"distribution of {f}"))
