@@ -164,6 +164,25 @@ def test_the_series_noise_floor_is_the_rms_error_that_the_noise_alone_gives():
     assert series_noise_floor_pct(reference, reference, FS, band) == pytest.approx(0.0, abs=1e-9)
 
 
+def test_the_series_noise_floor_is_not_the_error_a_resonance_leaves_beside_the_target():
+    """A record whose error holds, beside the noise, what the drive made at lines the target leaves empty (a
+    mount resonance's response, ten times the noise): the floor, read where the drive has nothing, is the
+    noise's alone, while the target's empty lines would have taken the resonance for noise."""
+    from microvib.loop.iteration import series_noise_floor_pct
+    from microvib.disturbance.spectrum import series_errors
+    rng = np.random.default_rng(6)
+    t = np.arange(40000) / FS
+    reference = band_limited(rng.normal(size=(t.size, 6)), FS, (20.0, 100.0))
+    drive = band_limited(rng.normal(size=(t.size, 6)), FS, (20.0, 200.0))
+    resonance = 0.1 * band_limited(rng.normal(size=(t.size, 6)), FS, (150.0, 200.0))   # beside the target
+    noise = 0.01 * rng.normal(size=reference.shape)
+    band = (10.0, 400.0)
+    floor = series_noise_floor_pct(reference, reference + resonance + noise, FS, band, drive=drive)
+    rms, _ = series_errors(band_limited(reference, FS, band), band_limited(reference + noise, FS, band))
+    assert floor == pytest.approx(rms.max(), rel=0.15)
+    assert series_noise_floor_pct(reference, reference + resonance + noise, FS, band) > 3 * floor
+
+
 @pytest.mark.slow
 def test_campaign_on_a_machine_driven_by_amplifier_commands(tmp_path):
     """A design with voice coils and current amplifiers: the loop excites, calibrates the force constants,

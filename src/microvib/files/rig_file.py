@@ -21,6 +21,16 @@ class LoadedRig:
     model: LoadedModel
     rig: object          #: :class:`microvib.machine.rig.VirtualRig`
 
+    def design(self, config=None):
+        """The design that belongs to this rig, as the loop models it: the model file ``config`` (the built-in
+        model when None) with the chain this rig file declares, less its sensitivities and cross talk (a
+        calibration's to find), or ``config``'s own declared chain where it has one."""
+        from .model_file import load_model
+        loaded = load_model(config)
+        if loaded.values.get("measurement"):
+            return model_rig(loaded)
+        return model_rig(loaded, declared_chain(self.model.values.get("measurement", {})))
+
 
 def load_rig(path) -> LoadedRig:
     """Read a rig file: a model file (the machine as built, ``[drive] force_gain`` its legs' actual over

@@ -76,6 +76,16 @@ SERIES_FLOOR_STOP = 1.25
 LOW_BAND_FACTOR = 1.2
 
 
+def _interactive_progress():
+    """Where no ``progress`` is given: each step told on standard error in an interactive session (a terminal
+    or a notebook), as the command line tells it; nothing in a script whose output goes elsewhere."""
+    import sys
+    interactive = hasattr(sys, "ps1") or "ipykernel" in sys.modules or sys.stderr.isatty()
+    if not interactive:
+        return lambda message: None
+    return lambda message: print(message, file=sys.stderr, flush=True)
+
+
 class ClosedLoop:
     """The loop of one target on one machine (the module docstring).
 
@@ -92,7 +102,8 @@ class ClosedLoop:
     priors : dict, optional
         The calibration's prior spreads by tolerance key.
     progress : callable, optional
-        ``progress(message)`` at each step.
+        ``progress(message)`` at each step; by default printed on standard error in an interactive session
+        (a terminal or a notebook) and silent elsewhere.
     observer : object, optional
         Told of each result as it arrives (methods of :class:`~microvib.loop.results.Observer`).
     """
@@ -110,7 +121,7 @@ class ClosedLoop:
         self.target = target
         self.settings = settings
         self.priors = priors or {}
-        self.progress = progress or (lambda message: None)
+        self.progress = progress or _interactive_progress()
         self.observer = observer or Observer()
         self.tones = isinstance(target, ToneTable)
         self.highest_mode = float(np.max(normal_modes(design_rig.machine).frequencies_hz))

@@ -87,12 +87,12 @@ def series_noise_floor_pct(reference, measured, sample_rate: float, band: tuple[
                            quiet: float = 1e-4, drive=None) -> float:
     """The RMS error [%] that the measurement's noise alone gives a series in ``band``: the worst channel's.
 
-    The noise's level is read off the lines of the band where the reference has less than ``quiet`` of its
-    largest line (none of the target there, so what the measurement shows is noise, or what no drive
-    makes), taken as flat across the band, and set against the reference's RMS. Where a channel has fewer
-    than ten such lines in the band and ``drive`` is given, the white noise's density is read off the
-    whole record's lines where the drive has nothing (:func:`microvib.loop.records.quiet_noise_density`).
-    0 where no line is quiet.
+    With ``drive`` given, the white noise's density is read off the whole record's lines where the drive has
+    nothing (:func:`microvib.loop.records.quiet_noise_density`): there the measurement is noise and nothing
+    else. Without it, or where no line of the drive is quiet, off the lines of the band where the reference
+    has less than ``quiet`` of its largest line; those may also hold what the drive made there (a resonance's
+    response beside the target's lines: an error, not noise), so that estimate is an upper bound. Either is
+    taken as flat across the band and set against the reference's RMS. 0 where no line is quiet.
     """
     r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
     n = r.shape[0]
@@ -100,23 +100,20 @@ def series_noise_floor_pct(reference, measured, sample_rate: float, band: tuple[
     R, Y = np.fft.rfft(r, axis=0), np.fft.rfft(y, axis=0)
     lines = (f >= band[0]) & (f <= band[1])
     targets = has_target(np.sqrt(np.sum(np.abs(R[lines]) ** 2, axis=0)))     # the channels with an error
-    density = None
+    density = np.full(r.shape[1], np.nan)
+    if drive is not None:
+        from .records import quiet_noise_density
+        density = quiet_noise_density(np.arange(n) / sample_rate, drive, y)
     worst = 0.0
     for c in range(r.shape[1]):
         power = np.abs(R[lines, c]) ** 2
         if not targets[c]:
             continue
         empty = power < quiet**2 * power.max()
-        if np.count_nonzero(empty) >= 10:
-            noise = np.mean(np.abs(Y[lines, c][empty]) ** 2) * np.count_nonzero(lines)
-        elif drive is not None:
-            if density is None:
-                from .records import quiet_noise_density
-                t = np.arange(n) / sample_rate
-                density = quiet_noise_density(t, drive, y)
-            if not np.isfinite(density[c]):
-                continue
+        if np.isfinite(density[c]):
             noise = n * sample_rate * density[c] ** 2 / 2 * np.count_nonzero(lines)   # E|Y|^2 per line, summed
+        elif np.count_nonzero(empty) >= 10:
+            noise = np.mean(np.abs(Y[lines, c][empty]) ** 2) * np.count_nonzero(lines)
         else:
             continue
         worst = max(worst, float(100 * np.sqrt(noise / power.sum())))
