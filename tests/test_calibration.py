@@ -146,14 +146,15 @@ def test_the_residual_names_a_resonance_the_model_lacks():
 @pytest.mark.slow
 def test_calibrate_fits_a_smooth_dacs_delay_of_26_samples_and_the_machine(paper_model):
     """No hold and 2.6 ms (26 samples at 10 kHz): the design with its assumed hold is 100 % off; the fit finds
-    the delay to 1e-3 of it (measured: 2e-6) and is credible (reduced chi-square below 1)."""
+    the delay to 1e-3 of it (measured: 2e-6) and is credible, its reduced chi-square about 1 (measured 1.11: the
+    error bars are the data's, neither too wide nor too narrow)."""
     truth = dataclasses.replace(_planted(paper_model), path=DrivePath("none", 2.6e-3))
     frf, _ = _excited(truth)
     design_rig = dataclasses.replace(truth, machine=paper_model, path=DrivePath())
     cal = calibrate(design_rig, frf, sample_rate=FS)
     assert cal.misfit_design_pct > 50 and cal.misfit_pct < 0.05 * cal.misfit_design_pct
     assert abs(cal.path.delay - 2.6e-3) < 2.6e-6 or abs(cal.path.delay + 0.5 / FS - 2.6e-3) < 2.6e-6
-    assert cal.credible and cal.reduced_chi_square < 1.0 and not cal.on_bound
+    assert cal.credible and 0.5 < cal.reduced_chi_square < 2.0 and not cal.on_bound
 
 
 @pytest.mark.slow

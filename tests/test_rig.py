@@ -282,3 +282,41 @@ def test_the_rigs_chain_is_the_continuous_sensor_sampled_at_the_adc(paper_model,
     expected = path.response(f, fs) * wn**2 / (s**2 + 0.1 * wn * s + wn**2)
     big = np.abs(extract_tones(t, smooth, [f], window)[0]) > 0.05 * np.abs(extract_tones(t, smooth, [f], window)).max()
     assert np.all(np.abs(ratio[big] / expected - 1) < 1e-3)
+
+
+def test_a_leg_driven_past_its_stroke_hits_its_end_stop_and_the_wrench_shows_it(paper_model):
+    """A leg pushed to 1.6 times its stroke by a slow force: with the end stop the stroke stays within the stop
+    (its compliance, 1/1000 of the membranes', lets it 0.3 % past), the run counts the contact, and the base
+    wrench departs from the stop-less machine's only while the leg is on the stop; a drive within the stroke
+    is played alike with and without stops."""
+    from microvib.mechanics.compiled import leg_motion
+    fs, T = 2000.0, 2.0
+    time = np.arange(int(T * fs) + 1) / fs
+    stop = 0.2e-3
+    k = paper_model.stiffness
+    push = 1.6 * stop * k * np.sin(np.pi * time / T) ** 2        # rest to rest, the leg's static stroke 1.6 s
+    drive = np.zeros((time.size, 6))
+    drive[:, 0] = push
+    stopped = VirtualRig(paper_model.replace(max_stroke=stop))
+    free = VirtualRig(paper_model)
+    a, b = stopped.run(time, drive), free.run(time, drive)
+    assert a.end_stop_steps > 0 and b.end_stop_steps == 0
+    motion = simulate(paper_model.replace(max_stroke=stop), DriveSignal(time, drive), time)
+    free_stroke = leg_motion(paper_model, motion.pose, motion.twist)[0][:, 0]
+    assert free_stroke.max() > 1.5 * stop                          # the free machine goes past the stop
+    gap = np.abs(a.measured - b.measured).max(axis=1)
+    on_stop = free_stroke > stop
+    assert gap[~on_stop & (time < 0.3)].max() < 1e-9 * np.abs(b.measured).max()   # alike before the contact
+    assert gap[on_stop].max() > 0.1 * np.abs(b.measured).max()     # the stop holds the leg: another wrench
+    from microvib.mechanics.compiled import FixedStepState, integrate_fixed_step
+    carry = FixedStepState()
+    carry.end_stop[:] = (stop, 1000.0 * k)
+    half = np.interp(np.arange(2 * (time.size - 1) * 4 + 1) / (8 * fs), time, push)
+    forces = np.zeros((half.size, 6))
+    forces[:, 0] = half
+    state = integrate_fixed_step(paper_model, np.zeros(12), forces, 1 / (4 * fs), 4, carry=carry)[0]
+    held = leg_motion(paper_model, state[:, :6], state[:, 6:])[0][:, 0]
+    assert stop < held.max() < 1.01 * stop                         # on the stop (measured 0.32 % past it)
+    within = VirtualRig(paper_model.replace(max_stroke=10 * stop))
+    c = within.run(time, drive)
+    assert c.end_stop_steps == 0 and np.array_equal(c.measured, b.measured)

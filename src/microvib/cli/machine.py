@@ -98,7 +98,7 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
     if raw is not None and rig.plate is None:
         raise RequestError("raw", "this rig measures the wrench itself (no [measurement.plate]): no raw channels")
     reader = SeriesReader(drive, drive_columns(rig.machine))
-    saturated, latency, step = 0, 0, None
+    saturated, latency, step, stops = 0, 0, None, 0
     with _progress_bar(reader.rows, "rig", unit="samples") as bar, \
             SeriesWriter(out, CHANNELS, rows=reader.rows) as writer, contextlib.ExitStack() as stack:
         raw_writer = stack.enter_context(SeriesWriter(raw, PLATE_CHANNELS, rows=reader.rows)) if raw else None
@@ -107,6 +107,7 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
             if raw_writer is not None:
                 raw_writer.write(piece.time, piece.raw)
             saturated, latency = saturated + piece.saturated_samples, piece.latency_samples
+            stops += piece.end_stop_steps
             if piece.time.size > 1:
                 step = float(piece.time[1] - piece.time[0])
             bar.update(piece.time.size)
@@ -117,9 +118,12 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
             "drive": str(drive.resolve()), "drive_sha256": drive_sha,
             "target": drive_meta.get("target"), "target_sha256": drive_meta.get("target_sha256"),
             "ramp_s": drive_meta.get("ramp_s"), "saturated_samples": saturated, "latency_samples": latency,
-            "oversampling": rig.oversampling, "columns": ["time"] + list(CHANNELS)}
+            "oversampling": rig.oversampling, "end_stop_steps": stops, "columns": ["time"] + list(CHANNELS)}
     _write_sidecar(out, meta)
     note = f"; {saturated} drive samples clipped at max_force" if saturated else ""
+    if stops:
+        note += (f"; the legs hit their end stops (max_stroke {rig.machine.max_stroke:g} m) for {stops} integration "
+                 f"steps ({stops * step / rig.oversampling * 1e3:.3g} ms): the wrench shows the impacts")
     typer.echo(f"wrote {out}: {reader.rows} samples{note}")
     if step is not None and rig.anti_alias_hz is not None and rig.anti_alias_hz >= 0.5 / step:
         typer.echo(f"warning: the record aliases: the chain's anti-alias filter ({rig.anti_alias_hz:g} Hz) lies at "

@@ -359,8 +359,8 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
         try:
             rig = shape.rig(z)
             parts = []
-            if f.size:
-                r = ((rig.response(f, sample_rate) - H) * weight).ravel()
+            if f.size:      # each of the real and imaginary parts carries half of |dH|^2's variance s^2
+                r = ((rig.response(f, sample_rate) - H) * (np.sqrt(2.0) * weight)).ravel()
                 parts += [r.real, r.imag]
             if with_records or not f.size:
                 parts += [rec.residual(rig) for rec in records] + [ph.residual(rig) for ph in phasors]
@@ -369,11 +369,20 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
             return None
         return out if np.all(np.isfinite(out)) else None
 
+    # a record's decimated samples are correlated over sample_rate / (2 cutoff) of them: it counts as its
+    # independent samples (weight^2 of them), as its residual's weight has it
     n_records = sum(rec.measured.size for rec in records) + sum(2 * ph.measured.size for ph in phasors)
+    independent_records = sum(rec.measured.size * rec.weight**2 for rec in records) + sum(2 * ph.measured.size
+                                                                                          for ph in phasors)
     n_frf = 2 * H.size
 
     def size(with_records):
+        """The residual's entries."""
         return n_frf + (n_records if with_records or not f.size else 0)
+
+    def degrees(with_records):
+        """The data's independent entries (a chi-square's count)."""
+        return n_frf + (independent_records if with_records or not f.size else 0)
 
     def fit(shape, z0, iterations, with_records=True):
         n = size(with_records)
@@ -389,7 +398,7 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
 
     def chi_square(shape, z, with_records=True):
         data = data_residual(shape, z, with_records)
-        return np.inf if data is None else float(np.sum(data**2)) / max(size(with_records) - z.size, 1)
+        return np.inf if data is None else float(np.sum(data**2)) / max(degrees(with_records) - z.size, 1)
 
     priors = priors or {}
     design_path = design_rig.path
@@ -471,13 +480,13 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
         return int(np.count_nonzero(shape.prior & ((z <= shape.lower + 1e-3) | (z >= shape.upper - 1e-3))))
 
     solution = fit(shape, starts[0], max_iterations)
-    for other in starts[1:]:           # a fit that explains the data badly, or leans on a bound: another start,
+    for other in starts[1:]:           # a fit that explains the data badly, or leans on a bound: another start
         if chi_square(shape, solution.x) <= 0.5 * MAX_REDUCED_CHI_SQUARE and not bound_count(solution.x):
-            break                      # the better kept (fewer parameters on their bounds, then the chi-square)
+            break
         again = fit(shape, other, max(10, max_iterations // 2))
-        if (bound_count(again.x), chi_square(shape, again.x)) < (bound_count(solution.x),
-                                                                 chi_square(shape, solution.x)):
-            solution = again
+        chi_again, chi_now = chi_square(shape, again.x), chi_square(shape, solution.x)
+        if chi_again < 0.9 * chi_now or (chi_again <= 1.1 * chi_now and bound_count(again.x) < bound_count(solution.x)):
+            solution = again           # a clearly better fit, or as good a fit off the bounds
     if f.size:
         structure = residual_structure(f, H, shape.rig(solution.x).response(f, sample_rate), weight)
         findings += [m for m in structure["messages"] if not (findings and "resonance" in m)]
@@ -485,7 +494,7 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
     z = solution.x
     J = solution.jac
     data = data_residual(shape, z)
-    reduced = float(np.sum(data**2)) / max(n_data - z.size, 1)
+    reduced = float(np.sum(data**2)) / max(degrees(True) - z.size, 1)
     information = J.T @ J
     covariance = np.linalg.pinv(information) * max(1.0, reduced)
     uncertainty = shape.sigma * np.sqrt(np.clip(np.diag(covariance), 0, None))

@@ -16,6 +16,10 @@ from ..machine.drive_path import DrivePath
 
 #: Fitted parameters stay within this many prior standard deviations of the design.
 BOUND = 4.0
+#: A channel's sensitivity may lie beyond its prior, where the data say so, up to this relative gain error: an
+#: acquisition further off than that is broken, not miscalibrated (and an unbounded gain would take up what
+#: the mechanics cannot explain).
+SENSITIVITY_RANGE = 0.10
 
 #: Prior standard deviations used where a tolerance file does not give one (same keys and units as
 #: :data:`microvib.files.model_file.TOLERANCE_KEYS`, plus ``platform_com`` [m] and the chain's resonances, relative).
@@ -124,9 +128,10 @@ class Parametrisation:
         for k, p in enumerate(params):  # damping, damping ratios and frequencies stay physical
             if p.name.startswith("measurement.sensitivity[") or (
                     p.name.startswith("measurement.output_matrix[") and p.name.endswith(f"[{p.name[-2]},{p.name[-2]}]")):
-                # a sensitivity: its prior pulls, but no bound holds it where the data say it lies further off
-                # (an acquisition's gains are what they are; bent into the mechanics they would bend it)
-                self.lower[k], self.upper[k] = -np.inf, np.inf
+                # a sensitivity: its prior pulls, but its bound lies at SENSITIVITY_RANGE, past the prior's, where
+                # the data say it lies further off (an acquisition's gains, bent into the mechanics, would bend it)
+                reach = max(BOUND, SENSITIVITY_RANGE / p.sigma)
+                self.lower[k], self.upper[k] = -reach, reach
             elif p.name == "legs.damping":
                 self.lower[k] = max(-BOUND, -p.design / p.sigma)
             elif p.name.endswith("damping_ratio"):

@@ -99,6 +99,11 @@ class Player(Protocol):
 RK4_COIL_LIMIT = 2.5
 
 
+#: The legs' end stops are this many times as stiff as their membranes: a hard contact that RK4 at the rig's fine
+#: step still integrates (for a leg's effective kilogram, 1000 x 16 kN/m rings at 640 Hz).
+END_STOP_STIFFNESS = 1000.0
+
+
 @dataclass
 class RigRun:
     """What a play gave: the measurement and what the rig did on the way."""
@@ -109,6 +114,7 @@ class RigRun:
     saturated_samples: int = 0       #: drive samples clipped at max_force, over all legs
     latency_samples: int = 0         #: the latency applied, in samples
     notes: list = field(default_factory=list)
+    end_stop_steps: int = 0          #: integration steps begun with a leg on its end stop (max_stroke)
 
 
 @dataclass(frozen=True)
@@ -280,7 +286,8 @@ class VirtualRig:
         pieces = list(self.run_blocks([(time, drive)]))
         return RigRun(np.concatenate([p.time for p in pieces]), np.concatenate([p.measured for p in pieces]),
                       None if self.plate is None else np.concatenate([p.raw for p in pieces]),
-                      sum(p.saturated_samples for p in pieces), pieces[0].latency_samples)
+                      sum(p.saturated_samples for p in pieces), pieces[0].latency_samples,
+                      end_stop_steps=sum(p.end_stop_steps for p in pieces))
 
     @staticmethod
     def _as_played(drive, gain, limit):
@@ -303,6 +310,8 @@ class VirtualRig:
             raise ModelError("drive.delay", f"a rig cannot play its drive early: the delay must not be negative, "
                                             f"got {self.path.delay!r} s")
         state, carry, runs = np.zeros(12), compiled.FixedStepState(), None
+        if self.machine.max_stroke is not None:     # hardware's end stops, END_STOP_STIFFNESS times the membranes
+            carry.end_stop[:] = (self.machine.max_stroke, END_STOP_STIFFNESS * self.machine.stiffness)
         gain = np.broadcast_to(np.asarray(self.force_gain, dtype=float), (6,))
         limit = self._drive_limit()
         held = self.path.hold == "zoh"
@@ -336,7 +345,9 @@ class VirtualRig:
                     ahead_d = self._as_played(np.asarray(following[1][:SPLINE_HALO], dtype=float), gain, limit)[0]
                 signal_ = _DelayedSpline(np.concatenate([history_t, time, ahead_t]),
                                          np.concatenate([history_d, drive, ahead_d]), self.path.delay)
+            contacts = int(carry.contact[0])
             run = simulate(self.machine, signal_, fine, initial_pose=state[:6], initial_twist=state[6:], carry=carry)
+            contacts = int(carry.contact[0]) - contacts
             state = np.concatenate([run.pose[-1], run.twist[-1]])
             after = run.wrench
             before = after.copy()
@@ -358,7 +369,7 @@ class VirtualRig:
             if self.output_matrix is not None:
                 measured = measured @ self.output_matrix.T
             yield RigRun(time, measured, None if self.plate is None else channels, saturated,
-                         digital.latency_samples)
+                         digital.latency_samples, end_stop_steps=contacts)
             start = float(time[-1])
             history_t = np.concatenate([history_t, time])[-keep_before:]
             history_d = np.concatenate([history_d, drive])[-keep_before:]

@@ -99,6 +99,8 @@ class FixedStepState:
         self.perm, self.q_built = np.zeros(6, dtype=np.int64), np.zeros(6)
         self.guess, self.built = np.zeros(6), np.zeros(1, dtype=np.int64)
         self.current = np.zeros(6)           #: coil currents [A], for command drives
+        self.end_stop = np.zeros(2)          #: (stroke [m], stiffness [N/m]) of the legs' end stops; 0: none
+        self.contact = np.zeros(1, dtype=np.int64)   #: steps begun with a leg on its end stop, so far
 
 
 def coil_arrays(actuators) -> tuple[int, np.ndarray]:
@@ -137,7 +139,7 @@ def integrate_fixed_step(model: Simulator, y0, forces_at_half_steps, step: float
     mode, coil = coil_arrays(actuators)
     _fixed_step_loop(geo, par, np.asarray(y0, dtype=float), table, float(step), int(substeps), float(refactor),
                      bool(held), out, out_rate, out_wrench, c.Phi, c.perm, c.q_built, c.W, c.guess, c.built,
-                     mode, coil, c.current, out_current)
+                     mode, coil, c.current, out_current, c.end_stop, c.contact)
     return (out, out_rate, out_wrench) if actuators is None else (out, out_rate, out_wrench, out_current)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernels import _leg_rates, _mass_and_bias, _newton_euler, _newton_euler_scratch, _pose_rate
+from .kernels import _leg_rates, _leg_strokes, _mass_and_bias, _newton_euler, _newton_euler_scratch, _pose_rate
 
 
 @njit(inline="always")
@@ -54,7 +54,7 @@ def _lu_solve6(LU, perm, x):
 
 @njit(cache=True)
 def _fixed_step_loop(geo, par, y0, table, h, substeps, refactor, held, out, out_rate, out_wrench, Phi, perm, q_built,
-                     W, guess, built_flag, coil_mode, coil, current, out_current):
+                     W, guess, built_flag, coil_mode, coil, current, out_current, end_stop, contact):
     """Classical RK4 on ``[q, nu]`` with a step ``h``; the leg forces at the stages come from ``table``.
 
     ``table[j]`` holds the forces at ``t0 + j h / 2``; with ``held`` the forces
@@ -83,6 +83,11 @@ def _fixed_step_loop(geo, par, y0, table, h, substeps, refactor, held, out, out_
     coil currents, is integrated by the same RK4 stages (see
     :mod:`microvib.mechanics.actuators`): ``coil[j]`` = (K, R, L, G, 2 pi f_c) of leg j;
     the legs push with ``K i``. ``out_current`` gets the currents at the samples.
+
+    ``end_stop`` = (stroke s [m], stiffness k [N/m]), with ``s > 0``, are the legs' end stops: a leg whose
+    stroke ``x`` is past ``+-s`` is pushed back by ``-k (x -+ s)`` beside its drive, a hard elastic contact
+    between its two parts (so it shows in the motion and the base wrench as any leg force does);
+    ``contact[0]`` counts the steps that start with a leg on its stop.
     """
     R, I_B, J, rhs, axes = _newton_euler_scratch()
     bias, col, wr, unit = np.empty(6), np.empty(6), np.empty(6), np.zeros(6)
@@ -90,6 +95,7 @@ def _fixed_step_loop(geo, par, y0, table, h, substeps, refactor, held, out, out_
     y, stage_y = y0.copy(), np.empty(12)
     k = np.empty((4, 12))
     force, stage_i, kc, rates, Rl = np.empty(6), np.empty(6), np.zeros((4, 6)), np.empty(6), np.empty((3, 3))
+    strokes = np.empty(6)
     length = par[8]
     for i in range(9, 14):
         length = min(length, par[i])
@@ -124,6 +130,18 @@ def _fixed_step_loop(geo, par, y0, table, h, substeps, refactor, held, out, out_
                 else:                            # current amplifier with a bandwidth: di/dt = w_c (G u - i)
                     for j in range(6):
                         kc[st, j] = coil[j, 4] * (coil[j, 3] * table[row, j] - stage_i[j])
+            if end_stop[0] > 0.0:               # the legs' end stops: a hard elastic contact past +-s
+                _leg_strokes(geo, par, q, Rl, strokes)
+                touching = False
+                for j in range(6):
+                    if strokes[j] > end_stop[0]:
+                        force[j] -= end_stop[1] * (strokes[j] - end_stop[0])
+                        touching = True
+                    elif strokes[j] < -end_stop[0]:
+                        force[j] -= end_stop[1] * (strokes[j] + end_stop[0])
+                        touching = True
+                if touching and st == 0 and not last:
+                    contact[0] += 1
             moved = 0.0
             if built:
                 for j in range(6):

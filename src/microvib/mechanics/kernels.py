@@ -377,6 +377,16 @@ def _leg_rates(geo, q, nu, R, out):
         out[i] = _dot(leg, _add(v, _cross(w, r))) / np.sqrt(_dot(leg, leg))
 
 
+@njit(inline="always")
+def _leg_strokes(geo, par, q, R, out):
+    """Each leg's stroke (6,), its length less the nominal (eqs. 1, 5), at pose ``q``, into ``out``."""
+    _rotation(R, (q[3], q[4], q[5]))
+    origin = _add(_row(geo, 18), (q[0], q[1], q[2]))
+    for i in range(6):
+        leg = _sub(_add(origin, _matvec(R, _row(geo, 6 + i))), _row(geo, i))
+        out[i] = np.sqrt(_dot(leg, leg)) - par[8 + i]
+
+
 @njit(parallel=True, cache=True, fastmath={"nnan", "ninf"})
 def _leg_motion_loop(geo, par, pose, twist, stroke, rate):
     n = pose.shape[0]
