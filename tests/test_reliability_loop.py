@@ -313,3 +313,19 @@ def test_a_campaign_whose_player_hangs_stops_at_its_timeout(tmp_path):
     r = run(["campaign", "--out", out, "--player", player, "--player-timeout", "2", *QUICK])
     one_line_error(r, "timeout of 2 s")
     assert time.perf_counter() - started < 30 and not out.exists()
+
+
+@pytest.mark.slow
+def test_a_campaign_keeps_its_drives_as_npy_when_asked_and_they_read_back(tmp_path):
+    """--data-format npy: every drive and measurement a .npy (a tenth of the CSV), named so in summary.json, and
+    read back by compare as the CSV would be."""
+    out = tmp_path / "c"
+    r = run(["campaign", "--out", out, "--data-format", "npy", *QUICK])
+    assert r.exit_code in (0, 3), r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["final_drive"].endswith(".npy") and summary["excitation"] == "excitation.npy"
+    assert not list(out.glob("*.csv"))
+    r = run(["compare", "--wrench", out / summary["final_measured"], "--ramp", str(summary["settings"]["ramp"]),
+             "--json"])
+    assert r.exit_code == 0, r.output
+    one_line_error(run(["campaign", "--out", tmp_path / "d", "--data-format", "hdf5", *QUICK]), "--data-format")

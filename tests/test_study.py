@@ -137,3 +137,26 @@ def test_a_study_refuses_what_it_cannot_run(tmp_path):
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "x.txt").write_text("mine")
     one_line_error(cli(["study", "--tolerances", TOL, "--samples", 1, "--out", tmp_path / "other"]), "not empty")
+
+
+def test_the_context_is_sent_again_when_a_worker_dies_while_it_is_sent(monkeypatch):
+    """A worker that dies during the broadcast closes the connection: the send is tried again (on a real
+    cluster it then goes to the workers that are left), and a cluster that never takes it is a one-line error."""
+    from distributed.comm.core import CommClosedError
+    from microvib.errors import MicrovibError
+    from microvib.study import runner
+    monkeypatch.setattr(runner._time, "sleep", lambda s: None)
+
+    class Client:
+        def __init__(self, failures):
+            self.failures, self.calls = failures, 0
+
+        def scatter(self, data, broadcast):
+            self.calls += 1
+            if self.calls <= self.failures:
+                raise CommClosedError("in <TCP (closed) ConnectionPool.scatter local=tcp://127.0.0.1:1>")
+            return ("future", data)
+    flaky = Client(2)
+    assert runner._scatter(flaky, "context") == ("future", "context") and flaky.calls == 3
+    with pytest.raises(MicrovibError, match="could not send the study's context"):
+        runner._scatter(Client(99), "context")

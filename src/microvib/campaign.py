@@ -4,7 +4,8 @@ kept as files.
 Edge module: the loop is the library's; this writes what it does as it does it, so that a campaign that
 fails partway keeps every play it paid for:
 
-* ``excitation.csv``, ``excitation_measured.csv``, ``frf.npz`` (the identification);
+* ``excitation.csv``, ``excitation_measured.csv``, ``frf.npz`` (the identification; with ``data_format="npy"``
+  the drives and measurements are ``.npy`` files, a tenth of the size, here and below);
 * ``calibrated.toml`` and ``calibrated.json`` (the fit, with its verdict; written even when it is not
   trusted, to be looked at);
 * ``drive_K.csv`` and ``measured_K.csv`` for each play K, written together once the play has come back;
@@ -36,6 +37,7 @@ from .loop.closed_loop import NOISE_MARGIN, ClosedLoop, LoopSettings, _needed_du
 from .disturbance.order_tracking import compare_run_up
 from .machine.rig import RigPlayer  # noqa: F401  (the campaign's player of the virtual rig, importable from here)
 from .disturbance.targets import CHANNELS
+from .errors import RequestError
 from .disturbance.wheel import RPM
 
 #: The campaign's settings are the loop's.
@@ -59,6 +61,7 @@ class CampaignFolder:
     def __init__(self, path):
         from .errors import MicrovibError
         self.path = Path(path)
+        self.suffix = ".csv"          #: the drives' and measurements' file kind: ".csv" or ".npy"
         for parent in [self.path] + list(self.path.parents):
             if parent.exists() and not parent.is_dir():
                 raise MicrovibError(f"--out {self.path}: {parent} is a file, not a folder")
@@ -125,7 +128,8 @@ class CampaignFolder:
         """What measured plays the folder holds now, in words ("" when none)."""
         names = set(self.written) | (set((self.previous or {}).get("files", [])) if self.previous else set())
         plays = sum(1 for n in names if n.startswith("measured_") and (self.path / n).is_file())
-        excitation = "excitation_measured.csv" in names and (self.path / "excitation_measured.csv").is_file()
+        name = f"excitation_measured{self.suffix}"
+        excitation = name in names and (self.path / name).is_file()
         parts = (["the excitation's measurement"] if excitation else []) + ([f"{plays} plays"] if plays else [])
         return " and ".join(parts)
 
@@ -159,8 +163,9 @@ class _Replaying:
         self.player, self.folder, self.count = player, folder, 0
 
     def play(self, time, drive):
-        names = (("excitation.csv", "excitation_measured.csv") if self.count == 0
-                 else (f"drive_{self.count}.csv", f"measured_{self.count}.csv"))
+        x = self.folder.suffix
+        names = ((f"excitation{x}", f"excitation_measured{x}") if self.count == 0
+                 else (f"drive_{self.count}{x}", f"measured_{self.count}{x}"))
         self.count += 1
         kept = self.folder.replay(*names, time, drive)
         return kept if kept is not None else self.player.play(time, drive)
@@ -181,8 +186,9 @@ class _Files:
         pass
 
     def excitation(self, excitation) -> None:
-        self._columns("excitation.csv", self.columns, excitation.time, excitation.drive)
-        self._columns("excitation_measured.csv", WRENCH_COLUMNS, excitation.time, excitation.measured)
+        x = self.folder.suffix
+        self._columns(f"excitation{x}", self.columns, excitation.time, excitation.drive)
+        self._columns(f"excitation_measured{x}", WRENCH_COLUMNS, excitation.time, excitation.measured)
 
     def identified(self, frf) -> None:
         with atomic_output(self.out / "frf.npz", "wb") as fh:
@@ -190,8 +196,7 @@ class _Files:
         self.folder.wrote("frf.npz")
 
     def calibrated(self, cal, trusted) -> None:
-        chain = cal.measurement_table(self.chain_table) if self.chain_table else (
-            cal.measurement_table({}) if cal.rig.mount_frequency is not None else None)
+        chain = cal.measurement_table(self.chain_table or {}) or None    # the fitted chain, declared or not
         verdict = "\n".join(cal.verdict().splitlines())
         write_text(self.out / "calibrated.toml", model_file_text(
             cal.model, f"{self.design.source} calibrated by microvib campaign\n{verdict}", chain, cal.path))
@@ -200,12 +205,14 @@ class _Files:
         self.folder.wrote("calibrated.json")
 
     def played(self, play) -> None:
-        self._columns(f"drive_{play.index}.csv", self.columns, play.time, play.drive)
-        self._columns(f"measured_{play.index}.csv", WRENCH_COLUMNS, play.time, play.measured)
+        x = self.folder.suffix
+        self._columns(f"drive_{play.index}{x}", self.columns, play.time, play.drive)
+        self._columns(f"measured_{play.index}{x}", WRENCH_COLUMNS, play.time, play.measured)
 
 
 def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: dict | None = None,
-                 settings: LoopSettings = LoopSettings(), priors: dict | None = None, progress=print) -> dict:
+                 settings: LoopSettings = LoopSettings(), priors: dict | None = None, progress=print,
+                 data_format: str = "csv") -> dict:
     """Run the loop; write every drive and measurement, ``summary.json`` and ``report.html`` into ``out_dir``.
 
     Parameters
@@ -218,6 +225,8 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         The wrench the measurement should show.
     progress : callable
         ``progress(message)`` at each step.
+    data_format : {"csv", "npy"}
+        The drives' and measurements' files: text a spreadsheet reads, or NumPy's binary (a tenth the size).
 
     Returns
     -------
@@ -225,6 +234,9 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         The summary (``summary.json``'s content).
     """
     folder = out_dir if isinstance(out_dir, CampaignFolder) else CampaignFolder(out_dir)
+    if data_format not in ("csv", "npy"):
+        raise RequestError("data_format", f"must be 'csv' or 'npy', got {data_format!r}")
+    folder.suffix = "." + data_format
     out = folder.path
     table = design.values.get("measurement", chain_table or {})
     design_rig = model_rig(design, table)
@@ -237,7 +249,8 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
                       observer=files)
     result = loop.run()
     s = settings
-    plays = [{"drive": f"drive_{p.index}.csv", "measured": f"measured_{p.index}.csv", "kind": p.kind,
+    x = folder.suffix
+    plays = [{"drive": f"drive_{p.index}{x}", "measured": f"measured_{p.index}{x}", "kind": p.kind,
               "note": p.note, "duration_s": float(p.time[-1] - p.time[0]),
               "peak_drive": np.max(np.abs(p.drive), axis=0).tolist(), **p.errors} for p in result.plays]
     best = result.best
@@ -250,15 +263,15 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     summary = {
         "kind": "microvib campaign", "design": design.source, "design_sha256": design.sha256,
         "settings": dataclasses.asdict(s), "target_kind": "tones" if loop.tones else "time series",
-        "excitation": "excitation.csv", "excitation_measured": "excitation_measured.csv", "frf": "frf.npz",
+        "excitation": f"excitation{x}", "excitation_measured": f"excitation_measured{x}", "frf": "frf.npz",
         "calibrated_model": "calibrated.toml",
         "calibration": {k: v for k, v in calibration.items() if k != "indistinguishable"},
         "calibration_trusted": result.trusted, "calibrations": result.calibrations,
         "indistinguishable_combinations": len(cal.indistinguishable),
         "plays": plays, "stopped": result.stopped,
         "best_play": best.index if best else None,
-        "final_drive": f"drive_{best.index}.csv" if best else None,
-        "final_measured": f"measured_{best.index}.csv" if best else None,
+        "final_drive": f"drive_{best.index}{x}" if best else None,
+        "final_measured": f"measured_{best.index}{x}" if best else None,
         "final_errors": best.comparison.summary() if best else None,
         "final_order_tracking": orders.summary(CHANNELS) if orders is not None else None,
     }

@@ -373,6 +373,10 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
              player_timeout: float = typer.Option(600.0, "--player-timeout",
                                                   help="Seconds one play of --player may take before it is "
                                                        "stopped [s]."),
+             data_format: str = typer.Option("csv", "--data-format", metavar="[csv|npy]",
+                                             help="The drives' and measurements' files: csv (text, 17 digits) or "
+                                                  "npy (NumPy's binary, a tenth of the size; every command reads "
+                                                  "both)."),
              engine: bool = typer.Option(False, "--engine", help="Play the rig's machine in the MuJoCo engine "
                                          "instead of the virtual rig: no hold (the engine reads the drive by "
                                          "spline), its own integrator, the rig's noise on the wrench and its delay "
@@ -423,6 +427,8 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
                         ("--player-timeout", player_timeout)):
         if not (value > 0 and math.isfinite(value)):
             raise MicrovibError(f"{name} must be positive, got {value!r}")
+    if data_format not in ("csv", "npy"):
+        raise MicrovibError(f"--data-format must be csv or npy, got {data_format!r}")
     if not (math.isfinite(duration) and 0 < duration <= max_duration):
         raise MicrovibError(f"--duration must be positive and at most --max-duration ({max_duration:g} s), "
                             f"got {duration!r}")
@@ -469,7 +475,7 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
             typer.echo(f"playing on the rig {rig_path}", err=True)
     try:
         summary = run_campaign(folder, design, play, tgt, chain_table=chain, settings=settings,
-                               progress=lambda m: typer.echo(m, err=True))
+                               progress=lambda m: typer.echo(m, err=True), data_format=data_format)
     except (MicrovibError, Interrupted) as exc:
         folder.fail(str(exc) if isinstance(exc, MicrovibError) else "interrupted")
         kept = folder.kept()

@@ -208,12 +208,30 @@ def _evaluate_all(machines, context, scheduler, workers, finished) -> None:
                 client = stack.enter_context(Client(scheduler, timeout="30s"))
             except OSError as exc:
                 raise RequestError("scheduler", f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-        shared = client.scatter(context, broadcast=True)
+        shared = _scatter(client, context)
         token = hashlib.sha256(str(_time.time_ns()).encode()).hexdigest()[:8]
         futures = {client.submit(evaluate_on_worker, m, shared, key=f"machine-{m.index}-{token}", pure=False): m
                    for m in machines}
         for future in as_completed(futures):
             finished(futures[future], future.result())
+
+
+#: Tries at sending the study's shared context to the workers: a worker that dies while it is sent ends the
+#: send with a closed connection, and the next try goes to the workers that are left.
+SCATTER_TRIES = 4
+
+
+def _scatter(client, context):
+    """``context`` on every worker (broadcast), tried again where a worker dies while it is being sent."""
+    from distributed.comm.core import CommClosedError
+    for attempt in range(1, SCATTER_TRIES + 1):
+        try:
+            return client.scatter(context, broadcast=True)
+        except (CommClosedError, OSError, TimeoutError) as exc:
+            if attempt == SCATTER_TRIES:
+                raise MicrovibError(f"could not send the study's context to the workers ({SCATTER_TRIES} tries; "
+                                    f"the last: {type(exc).__name__}: {exc}): are they still there?") from None
+            _time.sleep(0.5 * attempt)
 
 
 def evaluate_on_worker(machine, context):
