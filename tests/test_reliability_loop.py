@@ -317,7 +317,7 @@ def test_a_campaign_whose_player_hangs_stops_at_its_timeout(tmp_path):
 
 @pytest.mark.slow
 def test_a_campaign_keeps_its_drives_as_npy_when_asked_and_they_read_back(tmp_path):
-    """--data-format npy: every drive and measurement a .npy (a tenth of the CSV), named so in summary.json, and
+    """--data-format npy: every drive and measurement a .npy (40 % of the CSV), named so in summary.json, and
     read back by compare as the CSV would be."""
     out = tmp_path / "c"
     r = run(["campaign", "--out", out, "--data-format", "npy", *QUICK])

@@ -5,7 +5,7 @@ Edge module: the loop is the library's; this writes what it does as it does it, 
 fails partway keeps every play it paid for:
 
 * ``excitation.csv``, ``excitation_measured.csv``, ``frf.npz`` (the identification; with ``data_format="npy"``
-  the drives and measurements are ``.npy`` files, a tenth of the size, here and below);
+  the drives and measurements are ``.npy`` files, 40 % of the size, here and below);
 * ``calibrated.toml`` and ``calibrated.json`` (the fit, with its verdict; written even when it is not
   trusted, to be looked at);
 * ``drive_K.csv`` and ``measured_K.csv`` for each play K, written together once the play has come back;
@@ -226,7 +226,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     progress : callable
         ``progress(message)`` at each step.
     data_format : {"csv", "npy"}
-        The drives' and measurements' files: text a spreadsheet reads, or NumPy's binary (a tenth the size).
+        The drives' and measurements' files: text a spreadsheet reads, or NumPy's binary (8 bytes a value, 40 % of the CSV's size).
 
     Returns
     -------

@@ -375,8 +375,8 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
                                                        "stopped [s]."),
              data_format: str = typer.Option("csv", "--data-format", metavar="[csv|npy]",
                                              help="The drives' and measurements' files: csv (text, 17 digits) or "
-                                                  "npy (NumPy's binary, a tenth of the size; every command reads "
-                                                  "both)."),
+                                                  "npy (NumPy's binary, 8 bytes a value: 40 % of "
+                                                  "the CSV; every command reads both)."),
              engine: bool = typer.Option(False, "--engine", help="Play the rig's machine in the MuJoCo engine "
                                          "instead of the virtual rig: no hold (the engine reads the drive by "
                                          "spline), its own integrator, the rig's noise on the wrench and its delay "

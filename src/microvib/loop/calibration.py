@@ -193,9 +193,8 @@ class Calibration:
                     f"{h}: chi-square {c:.4g}" for h, c in self.hold_chi_square.items()) + ")"
                    if len(self.hold_chi_square) > 1 else "")]
         if self.reduced_chi_square < LOW_REDUCED_CHI_SQUARE:
-            text.append(f"the reduced chi-square is far below 1: the stated noise is larger than what the fit "
-                        f"leaves, so the uncertainties are pessimistic (about {1 / np.sqrt(self.reduced_chi_square):.2g}"
-                        " times too wide)")
+            text.append(f"the reduced chi-square is far below 1: the stated noise is larger than what the fit leaves, "
+                        f"so the uncertainties are about {1 / np.sqrt(self.reduced_chi_square):.2g} times too wide")
         if self.suspect:
             text.append(f"{len(self.suspect)} parameters at or beyond {SUSPECT_SIGMA:g} prior spreads: "
                         + ", ".join(self.suspect[:8]) + (" ..." if len(self.suspect) > 8 else ""))
@@ -472,12 +471,9 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
         from_design = starts[0].copy()
         from_design[:shape.mechanical] = shape.start[:shape.mechanical]
         starts.insert(0, from_design)
-        design_start = shape.start.copy()          # the whole design, chain included, the short fit's delay
-        design_start[-1] = starts[-1][-1]
-        starts.append(design_start)
-
-    def bound_count(z) -> int:
-        return int(np.count_nonzero(shape.prior & ((z <= shape.lower + 1e-3) | (z >= shape.upper - 1e-3))))
+        starts.append(np.concatenate([shape.start[:-1], starts[-1][-1:]]))   # all the design, the fit's delay
+    bound_count = lambda z: int(np.count_nonzero(shape.prior & ((z <= shape.lower + 1e-3)  # noqa: E731
+                                                                | (z >= shape.upper - 1e-3))))
 
     solution = fit(shape, starts[0], max_iterations)
     for other in starts[1:]:           # a fit that explains the data badly, or leans on a bound: another start

@@ -61,7 +61,7 @@ from .identification import FrequencyResponse, estimate_frf, random_excitation
 from .iteration import ramped_tones, series_noise_floor_pct, stop_reason
 from .records import low_band_record, tone_phasors
 from .results import Excitation, LoopResult, LoopSettings, Observer, Play, score
-from .learnt_response import PlayLearner
+from .play_learner import PlayLearner
 from .steps import (NOISE_MARGIN, GainMemory, Iteration, _needed_duration, _series_errors, _tone_errors, _tone_noise,
                     iterate_drive, plan_for, planned_correction)
 
@@ -468,7 +468,7 @@ class ClosedLoop:
     def _next_step(self, play: Play, made: dict, learner, memory):
         """The next candidate from ``play`` (made as ``made``), and the step's phasors (tones) or drive change.
 
-        Each line is stepped with the response learnt from the plays (:class:`~.learnt_response.PlayLearner`), by its
+        Each line is stepped with the response learnt from the plays (:class:`~.play_learner.PlayLearner`), by its
         share of the gain from that response's uncertainty along the step; a series through the exact plan of its
         error on the model (the suspension modes' transients, which a line-by-line step cannot carry), asked for
         what the learnt response says the machine needs."""

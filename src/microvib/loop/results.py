@@ -105,7 +105,7 @@ class LoopResult:
     plays: list = field(default_factory=list)
     stopped: str = ""
     calibrations: int = 1           #: fits made (the first, and refits with plays)
-    learnt: object = None           #: the responses learnt from the plays (:class:`~.learnt_response.PlayLearner`)
+    learnt: object = None           #: the responses learnt from the plays (:class:`~.play_learner.PlayLearner`)
 
     @property
     def best(self) -> Play | None:

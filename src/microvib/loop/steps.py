@@ -57,7 +57,7 @@ def planned_correction(rig, time, drive, measured, reference, *, band, ramp: flo
 
     ``transform(f, E) -> E'`` (lines in ``band``, (L,) and (L, 6)), optional, maps the error to what the model
     must be asked for: the machine's response as the plays showed it against the model's
-    (:meth:`~microvib.loop.learnt_response.PlayLearner.series_step`).
+    (:meth:`~microvib.loop.play_learner.PlayLearner.series_step`).
     """
     time = np.asarray(time, dtype=float)
     fs = 1.0 / (time[1] - time[0])
