@@ -6,7 +6,7 @@ channel sensitivities up to 5 % off, a hold or a smooth DAC up to 1.2 ms late. W
 told tolerances a fiftieth of the truth's, so that its calibration cannot be trusted and the loop must
 converge from its own plays. Usage::
 
-    python docs/validation/unseen.py OUT [SEED:RATE:KIND[:tight] ...]
+    python docs/by-hand/unseen.py OUT [SEED:RATE:KIND[:tight] ...]
 
 writes ``OUT/unseen.md`` (one row per campaign) and prints each campaign's progress.
 """
