@@ -160,3 +160,13 @@ def test_the_context_is_sent_again_when_a_worker_dies_while_it_is_sent(monkeypat
     assert runner._scatter(flaky, "context") == ("future", "context") and flaky.calls == 3
     with pytest.raises(MicrovibError, match="could not send the study's context"):
         runner._scatter(Client(99), "context")
+
+
+def test_the_default_evaluates_a_small_quick_study_here_without_starting_a_cluster(tmp_path):
+    """Three machines of modes take milliseconds each: by default they are evaluated here (the first one, timed,
+    says a cluster would not pay for its start), with the same rows as a serial run."""
+    quick = run(tmp_path / "a", tolerances=TOL, samples=3, evaluate_as="modes", progress=lambda d, t: None)
+    assert quick.attrs["workers"].startswith("here (a small study")
+    serial = run(tmp_path / "b", tolerances=TOL, samples=3, evaluate_as="modes", workers=0,
+                 progress=lambda d, t: None)
+    assert (tmp_path / "a" / "results.csv").read_bytes() == (tmp_path / "b" / "results.csv").read_bytes()

@@ -115,7 +115,9 @@ def study(out: Path = typer.Option(..., "--out", file_okay=False, help="Study fo
                                                   help="A Dask scheduler (tcp://host:8786); a local cluster when "
                                                        "omitted."),
           workers: Optional[int] = typer.Option(None, "--workers", help="The local cluster's worker processes "
-                                                "(one per core when omitted); 0 evaluates here, without Dask."),
+                                                "(one per core when omitted, where the study pays for their "
+                                                "start: the first machine, timed here, says); 0 evaluates here, "
+                                                "without Dask."),
           budget: list[str] = typer.Option([], "--budget", metavar="FIGURE<=VALUE",
                                            help="A budget the report counts machines within "
                                                 "(max_difference_pct<=0.5, plays<=3); repeat for several."),

@@ -123,6 +123,7 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
     context = _context(folder, design, config, tgt, target, evaluate_as, tolerances, settings, band, points,
                        sample_rate, duration, ramp)
     done = folder.rows(columns)
+    folder_done_before = set(done)
     pending = [m for m in machines if m.index not in done]
     total = len(machines)
     started = _time.perf_counter()
@@ -132,6 +133,15 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
             done[machine.index] = row
             append(row)
             tell()
+        used = "here" if workers == 0 else (scheduler or (workers or os.cpu_count()))
+        if pending and workers is None and scheduler is None and len(pending) > 1:
+            # the default: a local cluster only where it pays for its start (a small study of quick machines
+            # is faster here, one machine after another); the first machine, evaluated here, says which
+            first = _time.perf_counter()
+            finished(pending[0], evaluate(pending[0], context))
+            pending = pending[1:]
+            if (_time.perf_counter() - first) * len(pending) < CLUSTER_PAYS * CLUSTER_START_S:
+                workers, used = 0, "here (a small study: quicker than starting a cluster)"
         if pending:
             _evaluate_all(pending, context, scheduler, workers, finished)
     wall = _time.perf_counter() - started
@@ -141,9 +151,9 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
     table = pd.read_csv(folder.path / RESULTS)
     write_report(folder.path / "report.html", table, {**identity, "design": design.source}, key_columns,
                  drawn_columns, figures, budgets)
-    folder.ran({"machines": total, "evaluated": len(pending), "wall_s": wall,
-                "workers": "here" if workers == 0 else (scheduler or (workers or os.cpu_count()))})
-    table.attrs.update(evaluated=len(pending), wall_s=wall, folder=str(folder.path))
+    evaluated = total - len(folder_done_before)
+    folder.ran({"machines": total, "evaluated": evaluated, "wall_s": wall, "workers": used})
+    table.attrs.update(evaluated=evaluated, wall_s=wall, workers=used, folder=str(folder.path))
     return table
 
 
@@ -216,6 +226,10 @@ def _evaluate_all(machines, context, scheduler, workers, finished) -> None:
             finished(futures[future], future.result())
 
 
+#: What a local cluster takes to start (its workers' processes and imports) [s], measured on 2 cores.
+CLUSTER_START_S = 7.0
+#: The default starts the cluster where the machines left would take at least this many of its starts here.
+CLUSTER_PAYS = 2.0
 #: Tries at sending the study's shared context to the workers: a worker that dies while it is sent ends the
 #: send with a closed connection, and the next try goes to the workers that are left.
 SCATTER_TRIES = 4
