@@ -329,3 +329,29 @@ def test_a_campaign_keeps_its_drives_as_npy_when_asked_and_they_read_back(tmp_pa
              "--json"])
     assert r.exit_code == 0, r.output
     one_line_error(run(["campaign", "--out", tmp_path / "d", "--data-format", "hdf5", *QUICK]), "--data-format")
+
+
+def test_calibrate_refuses_a_measurement_of_nothing_and_a_band_with_no_excitation(played, tmp_path):
+    """An all-zero measurement (a disconnected acquisition) is named, not a traceback; a --band outside the
+    excitation's recorded band is refused before any fit, and one that overlaps it is cut to it, with a note."""
+    exc, meas = played
+    zero = tmp_path / "zero.csv"
+    text = meas.read_text().splitlines()
+    zero.write_text("\n".join([text[0]] + [line.split(",")[0] + ",0,0,0,0,0,0" for line in text[1:]]) + "\n")
+    out = tmp_path / "cal.toml"
+    line = one_line_error(run(["calibrate", "--drive", exc, "--measured", zero, "--measurement", EXAMPLE_RIG,
+                               "--out", out]), "never change", "Fx")
+    assert str(zero) in line and not out.exists()
+    line = one_line_error(run(["calibrate", "--drive", exc, "--measured", meas, "--measurement", EXAMPLE_RIG,
+                               "--band", "1500", "2000", "--out", out]), "--band 1500 2000", "excitation's band")
+    assert not out.exists()
+
+
+def test_bad_options_and_targets_are_refused_before_anything_is_announced(tmp_path):
+    """plan --duration -1 says nothing of planning; campaign --target missing.csv says nothing of playing."""
+    r = run(["plan", "--duration", "-1", "--out", tmp_path / "d.csv"])
+    one_line_error(r, "duration")
+    assert "planning" not in r.output
+    r = run(["campaign", "--target", tmp_path / "missing.csv", "--out", tmp_path / "c"])
+    assert r.exit_code == 2 and "playing on the rig" not in r.output and "missing.csv" in r.output, r.output
+    assert not (tmp_path / "c").exists()
