@@ -355,3 +355,25 @@ def test_bad_options_and_targets_are_refused_before_anything_is_announced(tmp_pa
     r = run(["campaign", "--target", tmp_path / "missing.csv", "--out", tmp_path / "c"])
     assert r.exit_code == 2 and "playing on the rig" not in r.output and "missing.csv" in r.output, r.output
     assert not (tmp_path / "c").exists()
+
+
+def test_messages_a_user_reads_say_what_they_mean(tmp_path):
+    """Delays in a unit that fits them; a misspelt section among all the sections, [measurement] included;
+    rig run says when its record aliases; reproduce's Table 5 cells carry no signed zeros."""
+    from microvib.machine.drive_path import DrivePath, format_duration
+    from microvib.report.reproduce import _table
+    assert DrivePath("zoh", -6.52e-8).describe() == "a zero-order hold, delay -65.2 ns"
+    assert format_duration(1.151e-3) == "+1.151 ms" and format_duration(0.0) == "+0 s"
+    bad = tmp_path / "m.toml"
+    from microvib.files.model_file import default_model_text
+    bad.write_text(default_model_text() + "\n[measurment]\nkind = \"ideal\"\n")
+    line = one_line_error(run(["modes", "--config", bad]), "measurment")
+    assert "[measurement]" in line
+    drive = tmp_path / "d.csv"
+    r = run(["plan", "--sample-rate", "1000", "--duration", "0.3", "--ramp", "0.1", "--out", drive])
+    assert r.exit_code == 0, r.output                  # Table 4 at 1 kHz; the example rig's filter is at 5 kHz
+    r = run(["rig", "run", "--rig", EXAMPLE_RIG, "--drive", drive, "--out", tmp_path / "w.csv"])
+    assert r.exit_code == 0 and "the record aliases" in r.output, r.output
+    html = _table(["f", "v"], [[50.0, -0.0], [250.0, 0.00017], [500.0, -2e-7]], "{:.3g}")
+    assert "<td>-0</td>" not in html and "<td>0</td>" in html and "<td>50</td>" in html
+    assert "<td>0.00017</td>" in html and "<td>-2e-07</td>" in html
