@@ -76,7 +76,7 @@ def campaign(spec: str, target_name: str):
         e = p.errors
         plays.append(f"{e['max_difference_pct']:.3g} % / {e['max_phase_error_deg']:.3g}°" if loop.tones else
                      f"{e['rms_error_pct']:.3g} % / {e['trac_min']:.5f}")
-    needed = [s["needed_plays"] for s in (result.learnt.summary() if result.learnt is not None else [])]
+    needed = [s["needed_lines"] for s in (result.learnt.summary() if result.learnt is not None else [])]
     best = result.best
     return (f"| {seed} | {what}{' (tight priors)' if rest else ''} | {target_name} | "
             f"{'yes' if result.trusted else 'no'} (chi-square {result.calibration.reduced_chi_square:.3g}) | "

@@ -103,12 +103,6 @@ class LearntResponse:
         """The posterior mean (L, 6, 6): the response the step uses."""
         return self._posterior()[0]
 
-    def at(self, frequencies) -> np.ndarray:
-        """The posterior mean at ``frequencies`` (each the nearest line; they should be the lines)."""
-        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
-        index = np.abs(f[:, None] - self.frequencies[None, :]).argmin(axis=1)
-        return self.mean[index]
-
     def step(self, error, *, rcond: float = 1e-3):
         """The whole step ``H^+ e`` (L, 6) for the errors ``e`` (L, 6), and each line's share ``b`` (L,) and
         relative uncertainty ``eps`` (L,) of the error the step would leave (the module docstring)."""

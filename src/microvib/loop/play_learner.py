@@ -108,7 +108,7 @@ class PlayLearner:
         with np.errstate(divide="ignore", invalid="ignore"):
             needed = (np.linalg.norm(gap, axis=1) > size / 3) & (size > 0)
         self.steps.append({"from_play": play.index, "plays_learnt": learnt.plays, "lines": int(frequencies.size),
-                           "needed_plays": int(np.count_nonzero(needed)),
+                           "needed_lines": int(np.count_nonzero(needed)),
                            "needed_hz": [float(v) for v in frequencies[needed][:50]],
                            "smallest_share": float(share.min()) if share.size else 1.0})
 
