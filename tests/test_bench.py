@@ -9,7 +9,7 @@ from microvib.cli import app
 KEYS = ("inverse_dynamics_samples_per_s", "vs_reference_ratio", "vs_mujoco_ratio", "plan_table4_10s_20khz_s",
         "rig_realtime_factor", "rig_linear_realtime_factor", "rig_linear_difference",
         "simulate_realtime_factor", "simulate_wrench_error_vs_reference",
-        "verify_realtime_factor", "long_run_peak_rss_mib", "long_run_s_per_simulated_s")
+        "verify_realtime_factor", "long_run_peak_rss_mib", "long_run_s_per_simulated_s", "campaign_table4_compute_s")
 
 
 def test_quick_bench_reports_every_key():
@@ -26,3 +26,4 @@ def test_quick_bench_reports_every_key():
     from microvib.bench import format_benchmarks
     text = format_benchmarks(result)
     assert text.startswith("QUICK RUN") and "samples/s" in text and "peak RSS" in text
+    assert "campaign, Table 4 on the example rig: not run in a quick run" in text

@@ -240,3 +240,19 @@ def test_the_loop_in_the_engine_on_a_drawn_machine_run_up_and_tones(run_up):
     assert tones["max_difference_pct"] <= 0.1 and tones["max_phase_error_deg"] <= 0.1
     series = ClosedLoop(design, player, run_up, LoopSettings(iterations=4)).run()
     assert series.best.errors["rms_error_pct"] <= 1.0 and series.best.errors["trac_min"] >= 0.999
+
+
+def test_an_excitation_too_short_to_identify_six_drives_is_refused_before_any_play():
+    """H1 of six drives needs more half-overlapped blocks than drives (their spectral matrix is of rank at most
+    the blocks averaged): 1 s with 0.2 s ramps at 5 Hz gives 5, refused naming the setting, as is a record too
+    short for its resolution when it is estimated."""
+    from microvib.errors import RequestError
+    from microvib.loop.identification import estimate_frf
+    from microvib.loop.results import LoopSettings
+    with pytest.raises(RequestError, match="excitation_duration.*5 blocks.*at least 8"):
+        LoopSettings(excitation_duration=1.0).check()
+    LoopSettings(excitation_duration=1.4).check()
+    t = np.arange(12_000) / 20_000.0
+    u = np.random.default_rng(0).standard_normal((t.size, 6))
+    with pytest.raises(RequestError, match="resolution.*5 half-overlapped blocks.*at least 8"):
+        estimate_frf(t, u, u, resolution=5.0)

@@ -110,3 +110,21 @@ def test_auto_plays_a_large_motion_on_the_nonlinear_machine(table4):
     big = dataclasses.replace(rig, machine=rig.machine.replace(max_force=None), fidelity="auto")
     run = big.run(t[:2000], 3000 * f[:2000])
     assert run.fidelity == "nonlinear"
+
+
+@pytest.mark.engine
+@pytest.mark.parametrize("delay", [0.0, 2.1e-4])
+def test_fast_path_is_the_engine_on_table4(table4, delay):
+    """The linear machine sampled exactly against MuJoCo, which nobody here wrote, integrating the full nonlinear
+    machine on its own: the same drive (the quintic spline both read; late, the engine player's by its transform,
+    the rig's by reading its spline late), the wrench on an ideal transducer. They differ by the engine's step (RK4 at the drive rate) and the
+    linearisation; the engine agrees with our own nonlinear model to 1e-3 of the peak (test_engine.py)."""
+    pytest.importorskip("mujoco", reason="MuJoCo engine not installed (pip install microvib[verify])")
+    from microvib.files.measurement_table import rig_from_table
+    from microvib.machine.engine import EnginePlayer
+    t, f = table4
+    model = load_model().simulator
+    fast = dataclasses.replace(rig_from_table(model, {}, DrivePath("none", delay)), fidelity="linear").run(t, f)
+    engine = EnginePlayer(model, delay=delay).play(t, f)
+    assert fast.fidelity == "linear"
+    assert np.max(_relative(engine, fast.measured)) < 1e-3

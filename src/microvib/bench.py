@@ -118,6 +118,44 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+class _TimedPlayer:
+    """A player that counts the wall time of its plays, so that a campaign's own computation is told apart."""
+
+    def __init__(self, player):
+        self.player, self.play_s, self.plays, self.played_s = player, 0.0, 0, 0.0
+
+    def play(self, time_, drive):
+        start = time.perf_counter()
+        try:
+            return self.player.play(time_, drive)
+        finally:
+            self.play_s += time.perf_counter() - start
+            self.plays += 1
+            self.played_s += float(time_[-1] - time_[0])
+
+
+#: What :func:`campaign_seconds` measures.
+CAMPAIGN_KEYS = ("campaign_table4_s", "campaign_table4_plays_s", "campaign_table4_compute_s", "campaign_table4_plays",
+                 "campaign_table4_played_s", "campaign_table4_error_pct")
+
+
+def campaign_seconds(rig_loaded, settings=None) -> dict:
+    """A Table 4 campaign on the example rig (the built-in design told of the rig's chain), as ``campaign --rig``: the wall time
+    of the whole loop, of its plays (the rig playing each drive) and of everything else (excitation, identification,
+    calibration, planning, corrections, comparisons)."""
+    from .loop.closed_loop import ClosedLoop
+    from .loop.results import LoopSettings
+    from .machine.rig import RigPlayer
+    player = _TimedPlayer(RigPlayer(rig_loaded.rig))
+    loop = ClosedLoop(rig_loaded.design(), player, default_target(), settings or LoopSettings(),
+                      progress=lambda message: None)
+    start = time.perf_counter()
+    result = loop.run()
+    wall = time.perf_counter() - start
+    return dict(zip(CAMPAIGN_KEYS, (wall, player.play_s, wall - player.play_s, player.plays, player.played_s,
+                                    None if result.best is None else float(result.best.error))))
+
+
 #: The long runs are planned as a user should plan them: with a washout (README, "Long runs").
 LONG_RUN_WASHOUT = 5.0
 
@@ -229,6 +267,12 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0)
     a, b = nonlinear.run(short.time, short.leg_forces).measured, linear.run(short.time, short.leg_forces).measured
     out["rig_linear_difference"] = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(a**2)))
     out["rig_oversampling"] = rig.oversampling
+    if scale == 1.0:            # a quick run leaves it out: a campaign cannot be scaled down to a smoke test
+        progress("a Table 4 campaign on the example rig: its plays and its own computation ...")
+        with resources.as_file(resources.files("microvib.data").joinpath("example_rig.toml")) as rig_path:
+            out.update(campaign_seconds(load_rig(rig_path)))
+    else:
+        out.update(dict.fromkeys(CAMPAIGN_KEYS))
     runs = []
     for minutes in long_minutes:
         minutes = minutes * scale
@@ -278,6 +322,14 @@ def format_benchmarks(r: dict) -> str:
     lines.append(f"virtual rig, linear fast path (machine and chain exact at the drive rate): real-time factor "
                  f"{rtf:.1f} (goal >= 50: {verdict(rtf >= 50)}; moonshot 200), {rtf / r['rig_realtime_factor']:.0f}x "
                  f"the nonlinear rig; measured wrench within {r['rig_linear_difference']:.1e} RMS of it")
+    compute = r["campaign_table4_compute_s"]
+    if compute is None:
+        lines.append("campaign, Table 4 on the example rig: not run in a quick run")
+    else:
+        lines.append(f"campaign, Table 4 on the example rig: {r['campaign_table4_s']:.1f} s, of which "
+                     f"{r['campaign_table4_plays_s']:.1f} s in its {r['campaign_table4_plays']} plays "
+                     f"({r['campaign_table4_played_s']:.1f} s played) and {compute:.1f} s its own computation "
+                     f"(goal < 10 s: {verdict(compute < 10)}); best play {r['campaign_table4_error_pct']:.3g} %")
     for run in r["long_runs"]:
         lines.append(f"wheel run-up {run['minutes']:g} min at 10 kHz to {run['format']}, washout {run['washout_s']} s: "
                      f"{run['wall_s']:.1f} s, "

@@ -155,6 +155,14 @@ def estimate_frf(time, drive, measured, *, resolution: float, window: tuple[floa
                                          f"{time.size} at {fs:g} Hz")
     step = n // 2
     starts = range(0, time.size - n + 1, step)
+    needed = int(np.ceil(1.1 * (u.shape[1] + 1)))
+    if len(starts) < needed:
+        # H1 of q drives inverts their q x q spectral matrix, of rank at most the blocks averaged; its error
+        # counts n_d / 1.1 - q degrees of freedom (below), at least one
+        raise RequestError("resolution", f"{resolution!r} Hz gives {len(starts)} half-overlapped blocks of "
+                                         f"{n / fs:.3g} s in the {time.size / fs:.3g} s of the record used; an "
+                                         f"estimate from {u.shape[1]} drives needs at least {needed}: a longer "
+                                         f"excitation or a coarser resolution")
     win = signal.get_window("hann", n)
     U = np.stack([np.fft.rfft(u[s:s + n] * win[:, None], axis=0) for s in starts])      # (b, f, 6)
     Y = np.stack([np.fft.rfft(y[s:s + n] * win[:, None], axis=0) for s in starts])      # (b, f, k)

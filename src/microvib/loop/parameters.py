@@ -14,6 +14,9 @@ import numpy as np
 
 from ..machine.drive_path import DrivePath
 
+#: Machines a parametrisation keeps (:meth:`Parametrisation.rig`), the least recently used dropped first: more
+#: than a finite-difference Jacobian's mechanical columns, so that its base machine is still there for the chain's.
+MACHINES_KEPT = 64
 #: Fitted parameters stay within this many prior standard deviations of the design.
 BOUND = 4.0
 #: A channel's sensitivity may lie beyond its prior, where the data say so, up to this relative gain error: an
@@ -140,12 +143,22 @@ class Parametrisation:
                 self.lower[k] = max(self.lower[k], (0.05 * p.design - p.design) / p.sigma)
         self.start = np.zeros(self.p0.size)
         self.start[-1] = (delay - self.p0[-1]) / self.sigma[-1]
+        self._machines = {}
 
     def values(self, z) -> np.ndarray:
         return self.p0 + self.sigma * np.asarray(z, dtype=float)
 
     def rig(self, z):
         p = self.values(z)
+        return self._rig(p, self._machine(p))
+
+    def _machine(self, p):
+        """The machine of the parameters ``p``: the same machine for the same mechanical parameters, so that what
+        it computes once (:meth:`~microvib.mechanics.model.KeepsDerived.derived`) serves every chain tried on it."""
+        key = p[:self.mechanical].tobytes()
+        if key in self._machines:
+            self._machines[key] = self._machines.pop(key)          # the most recently used last
+            return self._machines[key]
         sim = self.design.machine
         joints = p[:36].reshape(12, 3)
         base, top = joints[:6], joints[6:]
@@ -168,6 +181,12 @@ class Parametrisation:
                               platform_mass=mass, platform_com=com, platform_inertia=0.5 * (inertia + inertia.T),
                               upper_mass=sim.upper_mass * factor, lower_mass=sim.lower_mass * factor,
                               stiffness=stiffness, damping=damping, **changes)
+        if len(self._machines) >= MACHINES_KEPT:
+            self._machines.pop(next(iter(self._machines)))
+        self._machines[key] = machine
+        return machine
+
+    def _rig(self, p, machine):
         chain = {}
         m = self.mechanical
         if self.sensitivity:

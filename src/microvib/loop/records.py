@@ -127,11 +127,17 @@ class LowBandRecord:
         """What ``rig`` (a :class:`~microvib.machine.rig.VirtualRig`: machine, path, chain) measures of the low-passed
         drive, (n, 6): its small-motion response from rest, read at the decimated samples."""
         shaped, states_input = self._drive_through(rig)
-        A, B, C, D = state_space(rig.machine)
         gain = np.broadcast_to(np.asarray(rig.force_gain, dtype=float), (6,))
-        wrench = DiscreteLTI(A, B * gain, C, step=1.0 / self.sample_rate).simulate(states_input) \
-            + shaped @ (D * gain).T
-        return wrench @ rig.chain_gains().T
+
+        def wrench():
+            A, B, C, D = state_space(rig.machine)
+            return (DiscreteLTI(A, B * gain, C, step=1.0 / self.sample_rate).simulate(states_input)
+                    + shaped @ (D * gain).T)
+        # the machine's part once per machine and shaped drive (a fit's chain columns vary only the chain); the
+        # value holds the record and the shaped drive, so their ids cannot be reused while it is kept
+        key = ("low_band_wrench", id(self), id(states_input), gain.tobytes())
+        _, _, machine_part = rig.machine.derived(key, lambda: (self, states_input, wrench()))
+        return machine_part @ rig.chain_gains().T
 
     def residual(self, rig) -> np.ndarray:
         """``(prediction - measured) / sigma`` times :attr:`weight`, flattened (n * 6,)."""

@@ -66,6 +66,15 @@ class LoopSettings:
             raise RequestError("excitation_duration", f"must be longer than its two ramps "
                                                       f"({2 * self.excitation_ramp:g} s), got "
                                                       f"{self.excitation_duration!r}")
+        steady = self.excitation_duration - 2 * self.excitation_ramp
+        blocks = int(np.floor((steady * self.resolution - 1.0) * 2.0)) + 1   # half-overlapped blocks of 1/resolution
+        needed = int(np.ceil(1.1 * 7))        # the identification's six drives (estimate_frf)
+        if blocks < needed:
+            raise RequestError("excitation_duration", f"{self.excitation_duration:g} s gives about {max(blocks, 0)} "
+                                                      f"blocks of 1/resolution = {1 / self.resolution:.3g} s between "
+                                                      f"its ramps; identifying six drives needs at least {needed}: "
+                                                      f"at least {2 * self.excitation_ramp + (needed + 1) / (2 * self.resolution):.3g} s, "
+                                                      "or a coarser resolution")
 
 
 @dataclass(frozen=True)

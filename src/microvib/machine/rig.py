@@ -60,7 +60,7 @@ from ..mechanics import compiled
 from .drive_path import DEFAULT_PATH, DrivePath
 from ..errors import ModelError
 from .measurement import MeasurementChain
-from ..mechanics.model import Simulator
+from ..mechanics.model import KeepsDerived, Simulator
 from .plate import ForcePlate
 from ..mechanics.simulation import SPLINE_HALO, DriveSignal, HeldDrive, simulate
 
@@ -127,8 +127,28 @@ class TooLargeForLinear(Exception):
     """The linear machine's motion left its range (end stops, or an error estimate over the limit)."""
 
 
+#: The fields :meth:`VirtualRig.measuring_response` and :meth:`VirtualRig.chain_gains` read (besides the plate,
+#: which is told by its identity).
+CHAIN_FIELDS = ("plate", "sensitivity_error", "cross_talk", "natural_frequency", "damping_ratio", "anti_alias_hz",
+                "anti_alias_order", "latency", "oversampling", "mount_frequency", "mount_damping_ratio",
+                "output_matrix")
+#: Chains' responses kept (:meth:`VirtualRig._chain_derived`), the least recently used dropped first.
+CHAIN_DERIVED_KEPT = 64
+_CHAIN_DERIVED: dict = {}
+
+
+def _key_value(value):
+    """A field's value as a dictionary key: arrays by their shape and bytes, objects (the plate) by identity."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, (np.ndarray, list, tuple, np.floating)):
+        a = np.asarray(value, dtype=float)
+        return a.shape, a.tobytes()
+    return id(value)
+
+
 @dataclass(frozen=True)
-class VirtualRig:
+class VirtualRig(KeepsDerived):
     """A machine as built (``machine``) with its drive path, mount, transducer and measuring chain.
 
     Attributes
@@ -216,6 +236,10 @@ class VirtualRig:
         their order among the matrices does not matter.
         """
         f = np.atleast_1d(np.asarray(frequencies, dtype=float))
+        return self._chain_derived(("measuring_response", f.tobytes(), float(sample_rate)),
+                                   lambda: self._measuring_response(f, sample_rate))
+
+    def _measuring_response(self, f, sample_rate):
         analog, digital = self._chains(sample_rate)
         P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T      # (k, 6)
         W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T      # (6, k)
@@ -228,10 +252,27 @@ class VirtualRig:
     def chain_gains(self) -> np.ndarray:
         """The chain's static part (6, 6), ``O W C diag(1 + e) P``: the measured wrench per wrench on the mount
         where the analog filters pass with unit gain."""
-        analog = self._chains(20_000.0)[0]
-        P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T
-        W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T
-        return self._output @ W @ (analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]) @ P
+        def compute():
+            analog = self._chains(20_000.0)[0]
+            P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T
+            W = np.eye(6) if self.plate is None else self.plate.wrench_from_channels(np.eye(8)).T
+            return self._output @ W @ (analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]) @ P
+        return self._chain_derived(("chain_gains",), compute)
+
+    def _chain_derived(self, key, compute):
+        """``compute()`` of what the chain alone gives (machine, path, noise and seed aside), kept by the chain's
+        values: a fit tries many machines on one chain (a Jacobian's mechanical columns) and pays for it once."""
+        chain = tuple(_key_value(getattr(self, name)) for name in CHAIN_FIELDS)
+        whole = (chain, key)
+        if whole in _CHAIN_DERIVED:
+            _CHAIN_DERIVED[whole] = _CHAIN_DERIVED.pop(whole)          # the most recently used last
+        else:
+            if len(_CHAIN_DERIVED) >= CHAIN_DERIVED_KEPT:
+                _CHAIN_DERIVED.pop(next(iter(_CHAIN_DERIVED)))
+            value = compute()
+            value.setflags(write=False)
+            _CHAIN_DERIVED[whole] = (self.plate, value)                # the plate held: its id is in the key
+        return _CHAIN_DERIVED[whole][1]
 
     def response(self, frequencies, sample_rate: float) -> np.ndarray:
         """Small-motion response (f, 6, 6) from the drive to the measured wrench at ``sample_rate``.
@@ -278,7 +319,10 @@ class VirtualRig:
 
     def _chains(self, sample_rate: float):
         """The analog chain at the fine rate (mount, sensors, gains, anti-alias filter) and the ADC's (noise,
-        latency) at ``sample_rate``."""
+        latency) at ``sample_rate``, once per rig and rate (they hold no state: a run starts its own)."""
+        return self.derived(("chains", float(sample_rate)), lambda: self._new_chains(sample_rate))
+
+    def _new_chains(self, sample_rate: float):
         analog = MeasurementChain(self.channels, sample_rate * self.oversampling,
                                   sensitivity_error=self.sensitivity_error, cross_talk=self.cross_talk,
                                   natural_frequency=self.natural_frequency, damping_ratio=self.damping_ratio,

@@ -35,10 +35,10 @@ linearisation (``|x| / L``) and by the fine chain's interpolation of the wrench,
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from threadpoolctl import threadpool_limits
 
 from ..mechanics.kinematics import leg_jacobian
+from ..mechanics.lti import modal_recursion
 from ..mechanics.small_motion import state_space
 from .measurement import _cascade
 
@@ -149,7 +149,7 @@ class SampledRig:
                 forcing = np.empty((self.poles.size, hi - lo), dtype=complex)
                 np.matmul(self._smooth_real, block, out=forcing.real)
                 np.matmul(self._smooth_imag, block, out=forcing.imag)
-                xi = _modal_recursion(self.poles, forcing, self._xi)
+                xi = modal_recursion(self.poles, forcing, self._xi)
                 self._xi = self.poles * xi[:, -1] + forcing[:, -1]
                 self._track((self.pose @ xi[:, ::POSE_EVERY]).real.T)
                 out[lo:hi] = (self.output @ xi).real.T + at_sample[lo:hi] @ self.flat.T
@@ -196,7 +196,7 @@ class SampledRig:
         forcing = np.empty((self.poles.size, stacked.shape[1]), dtype=complex)   # (modes, m)
         np.matmul(self._gain_real, stacked, out=forcing.real)
         np.matmul(self._gain_imag, stacked, out=forcing.imag)
-        xi = _modal_recursion(self.poles, forcing, self._xi)
+        xi = modal_recursion(self.poles, forcing, self._xi)
         self._xi = self.poles * xi[:, -1] + forcing[:, -1]
         self._track((self.pose @ xi[:, ::POSE_EVERY]).real.T)
         return (self.output @ xi).real.T + before @ self.flat.T
@@ -206,20 +206,6 @@ class SampledRig:
             self.largest_translation = max(self.largest_translation, float(np.max(np.abs(pose[:, :3]))))
             self.largest_rotation = max(self.largest_rotation, float(np.max(np.abs(pose[:, 3:]))))
             self.largest_stroke = max(self.largest_stroke, float(np.max(np.abs(pose @ self._J.T))))
-
-
-@njit(cache=True)
-def _modal_recursion(poles, forcing, start):
-    """``xi[j, k] = poles[j] xi[j, k-1] + forcing[j, k-1]``, ``xi[j, 0] = start[j]``: each mode's first-order
-    recursion (one compiled loop; the modes' different poles would take one ``lfilter`` call each)."""
-    modes, m = forcing.shape
-    xi = np.empty((modes, m), dtype=np.complex128)
-    for j in range(modes):
-        lam, x = poles[j], start[j]
-        for k in range(m):
-            xi[j, k] = x
-            x = lam * x + forcing[j, k]
-    return xi
 
 
 _FACTORIAL = np.array([1.0, 1.0, 2.0, 6.0, 24.0, 120.0])

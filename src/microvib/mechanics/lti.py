@@ -12,7 +12,7 @@ with ``Phi = e^{A h}``, ``G0 = int_0^h e^{A s} ds B`` (a constant input) and
 matrix exponential of ``[[A, B, 0], [0, 0, I], [0, 0, 0]] h`` (Van Loan,
 "Computing integrals involving the matrix exponential", 1978). In the modal
 coordinates of ``Phi`` each mode is a first-order complex recursion,
-``xi_k+1 = lambda xi_k + v_k``, which ``scipy.signal.lfilter`` runs at C
+``xi_k+1 = lambda xi_k + v_k``, which one compiled loop (:func:`modal_recursion`) runs at C
 speed and which stays accurate whatever the system's order (a polynomial
 transfer function of high order would not). The output is read at the
 samples, where the state is continuous; a feedthrough ``D`` reads the input
@@ -26,7 +26,7 @@ small-motion model's response to a measured record in the calibration
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
+from numba import njit
 from scipy.linalg import expm
 
 #: Eigenvector matrices conditioned worse than this are taken as a repeated pole (see :class:`DiscreteLTI`).
@@ -108,9 +108,23 @@ class DiscreteLTIRun:
         previous = np.concatenate([self._last_after[None], after[:-1]])        # u(t_k-1 +)
         drive = previous @ s.ga.T + before @ s.gb.T                            # (k, n)
         xi = np.empty(drive.shape, dtype=complex)
-        for j, lam in enumerate(s.poles):
-            xi[:, j], _ = signal.lfilter([1.0], [1.0, -lam], drive[:, j], zi=[lam * self._xi[j]])
-        if xi.shape[0]:
+        if xi.shape[0]:         # xi_k = lam xi_k-1 + drive_k: the recursion's start is the first sample's state
+            forcing = np.concatenate([drive[1:].T, np.zeros((drive.shape[1], 1))], axis=1).astype(complex)
+            xi = modal_recursion(s.poles.astype(complex), forcing, s.poles * self._xi + drive[0]).T
             self._xi = xi[-1].copy()
             self._last_after = after[-1].copy()
         return (xi @ s.cv.T).real + after @ s.D.T
+
+
+@njit(cache=True)
+def modal_recursion(poles, forcing, start):
+    """``xi[j, k] = poles[j] xi[j, k-1] + forcing[j, k-1]``, ``xi[j, 0] = start[j]``: each mode's first-order
+    recursion (one compiled loop; the modes' different poles would take one ``lfilter`` call each)."""
+    modes, m = forcing.shape
+    xi = np.empty((modes, m), dtype=np.complex128)
+    for j in range(modes):
+        lam, x = poles[j], start[j]
+        for k in range(m):
+            xi[j, k] = x
+            x = lam * x + forcing[j, k]
+    return xi

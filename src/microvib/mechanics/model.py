@@ -65,8 +65,34 @@ def hexapod_joints(radius: float, pair_angle: float) -> np.ndarray:
                             np.zeros(N_LEGS)])
 
 
+#: Values :meth:`KeepsDerived.derived` keeps per value, the oldest dropped first.
+DERIVED_KEPT = 32
+
+
+class KeepsDerived:
+    """What a frozen value computes of itself, kept with it: :meth:`derived`. Safe because the value never
+    changes (frozen fields, read-only arrays) and a changed copy (``dataclasses.replace``) keeps nothing."""
+
+    def derived(self, key, compute):
+        """``compute()``, once per value (kept under ``key``, the oldest of :data:`DERIVED_KEPT` dropped first).
+        A fit that evaluates the same machine under many chains (a Jacobian's chain columns) pays for it once."""
+        memo = self.__dict__.get("_derived")
+        if memo is None:
+            memo = {}
+            object.__setattr__(self, "_derived", memo)
+        if key not in memo:
+            if len(memo) >= DERIVED_KEPT:
+                memo.pop(next(iter(memo)))
+            memo[key] = compute()
+        return memo[key]
+
+    def __getstate__(self):
+        """Pickled without what :meth:`derived` kept (a worker computes it again where it needs it)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_derived"}
+
+
 @dataclass(frozen=True)
-class Simulator:
+class Simulator(KeepsDerived):
     """A micro-vibration simulator (Gough-Stewart platform), SI units.
 
     Attributes

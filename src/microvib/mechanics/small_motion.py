@@ -16,9 +16,23 @@ from .model import Simulator
 
 
 def _small_motion_matrices(model: Simulator):
-    """``M, C, K`` (6, 6) and the leg Jacobian ``J`` (6, 6) at the nominal pose (eqs. 43, 48)."""
-    M = mass_matrix(model, np.zeros(6))[0]
-    return M, damping_matrix(model), stiffness_matrix(model), leg_jacobian(model, np.zeros(6))[0]
+    """``M, C, K`` (6, 6) and the leg Jacobian ``J`` (6, 6) at the nominal pose (eqs. 43, 48), computed once
+    per machine (:meth:`~microvib.mechanics.model.KeepsDerived.derived`)."""
+    def compute():
+        M = mass_matrix(model, np.zeros(6))[0]
+        return _read_only(M, damping_matrix(model), stiffness_matrix(model), leg_jacobian(model, np.zeros(6))[0])
+    return model.derived("small_motion_matrices", compute)
+
+
+def _wrench_matrix(model: Simulator) -> np.ndarray:
+    """Eq. 68's ``Theta`` at the nominal pose, once per machine."""
+    return model.derived("wrench_matrix", lambda: _read_only(wrench_matrix(model))[0])
+
+
+def _read_only(*arrays):
+    for a in arrays:
+        a.setflags(write=False)
+    return arrays
 
 
 def motion_response(model: Simulator, frequencies) -> np.ndarray:
@@ -43,7 +57,7 @@ def frequency_response(model: Simulator, frequencies) -> np.ndarray:
     """
     freqs = np.atleast_1d(np.asarray(frequencies, dtype=float))
     w = 2 * np.pi * freqs[:, None, None]
-    return -(w**2) * wrench_matrix(model)[None] @ motion_response(model, freqs)
+    return -(w**2) * _wrench_matrix(model)[None] @ motion_response(model, freqs)
 
 
 def command_response(model: Simulator, frequencies) -> np.ndarray:
@@ -74,7 +88,7 @@ def command_response(model: Simulator, frequencies) -> np.ndarray:
     dynamic = (K[None] - w**2 * M[None] + 1j * w * C[None]
                + 1j * w * np.einsum("ji,kj,jl->kil", J, back_emf, J))
     inputs = np.einsum("ji,kj->kij", J, gain)                                             # J^T diag(gain)
-    return -(w**2) * wrench_matrix(model)[None] @ np.linalg.solve(dynamic, inputs)
+    return -(w**2) * _wrench_matrix(model)[None] @ np.linalg.solve(dynamic, inputs)
 
 
 def drive_response(model: Simulator, frequencies) -> np.ndarray:
@@ -83,9 +97,20 @@ def drive_response(model: Simulator, frequencies) -> np.ndarray:
     Leg-force commands (each leg gives ``force_gain`` times its command):
     :func:`frequency_response` times ``diag(force_gain)``; amplifier commands: :func:`command_response`.
     """
-    if model.actuators is not None:
-        return command_response(model, frequencies)
-    return frequency_response(model, frequencies) * model.force_gain[None, None, :]
+    freqs = np.atleast_1d(np.asarray(frequencies, dtype=float))
+
+    def compute():
+        if model.actuators is not None:
+            return _read_only(command_response(model, freqs))[0]
+        return _read_only(frequency_response(model, freqs) * model.force_gain[None, None, :])[0]
+    if freqs.size > KEPT_LINES:             # a long response is not kept: memory, not time, is what it costs
+        return compute()
+    return model.derived(("drive_response", freqs.tobytes()), compute)
+
+
+#: The longest :func:`drive_response` a machine keeps (:meth:`~microvib.mechanics.model.KeepsDerived.derived`), in lines: a fit's (some
+#: hundred lines, evaluated thousands of times), not a long record's.
+KEPT_LINES = 4096
 
 
 def state_space(model: Simulator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -100,7 +125,7 @@ def state_space(model: Simulator) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     :func:`drive_response` (tested); :class:`microvib.mechanics.lti.DiscreteLTI` runs it on a record.
     """
     M, Cd, K, J = _small_motion_matrices(model)
-    Theta = wrench_matrix(model)
+    Theta = _wrench_matrix(model)
     coils = model.actuators
     n = 6
     Fu = np.zeros((6, 6))                 # force from the command
