@@ -22,6 +22,13 @@ def test_any_number_of_workers_gives_the_same_table_and_the_commands_by_hand_the
     dask = run(tmp_path / "dask", tolerances=TOL, samples=3, workers=2, progress=lambda d, t: None)
     assert (tmp_path / "here" / "results.csv").read_bytes() == (tmp_path / "dask" / "results.csv").read_bytes()
     assert list(here["seed"]) == [0, 1, 2] and here["error"].isna().all()
+    # each part's time is told: no cluster here, one started there; the parts add up to the run
+    assert here.attrs["parts_s"]["cluster_start_s"] == 0.0 and dask.attrs["parts_s"]["cluster_start_s"] > 0.0
+    for table in (here, dask):
+        parts = table.attrs["parts_s"]
+        assert all(v >= 0 for v in parts.values())
+        assert parts["cluster_start_s"] + parts["machines_s"] == pytest.approx(table.attrs["wall_s"])
+    assert json.loads((tmp_path / "dask" / "study.json").read_text())["runs"][-1]["parts_s"] == dask.attrs["parts_s"]
     # machine 2 by hand: rig draw, plan, rig run, compare --json
     rig, drive, wrench = tmp_path / "rig.toml", tmp_path / "drive.csv", tmp_path / "wrench.csv"
     for args in (["rig", "draw", "--tolerances", TOL, "--seed", 2, "--out", rig], ["plan", "--out", drive],
@@ -170,3 +177,13 @@ def test_the_default_evaluates_a_small_quick_study_here_without_starting_a_clust
     serial = run(tmp_path / "b", tolerances=TOL, samples=3, evaluate_as="modes", workers=0,
                  progress=lambda d, t: None)
     assert (tmp_path / "a" / "results.csv").read_bytes() == (tmp_path / "b" / "results.csv").read_bytes()
+
+
+def test_machines_are_sent_in_groups_that_keep_every_worker_busy():
+    """One machine per task up to 16 tasks per worker, then consecutive groups: every machine once, in order."""
+    from microvib.study.runner import TASKS_PER_WORKER, _groups
+    for count, workers in ((5, 2), (32, 2), (200, 2), (201, 3), (1000, 1)):
+        groups = _groups(list(range(count)), workers)
+        assert [m for g in groups for m in g] == list(range(count))
+        assert len(groups) >= min(count, TASKS_PER_WORKER * workers)
+        assert max(len(g) for g in groups) == max(1, count // (TASKS_PER_WORKER * workers))

@@ -170,6 +170,11 @@ def study(out: Path = typer.Option(..., "--out", file_okay=False, help="Study fo
     typer.echo(f"{len(table)} machines ({evaluated} evaluated now, {len(table) - evaluated} kept from before) in "
                f"{table.attrs['wall_s']:.1f} s" + (f"; {failed} could not be evaluated (see the error column)"
                                                    if failed else ""))
+    parts = table.attrs["parts_s"]
+    typer.echo(f"  where the time went: preparing {parts['prepare_s']:.1f} s (the design, the machines, the shared "
+               f"plan), starting the cluster {parts['cluster_start_s']:.1f} s, the machines "
+               f"{parts['machines_s']:.1f} s, the table and report {parts['report_s']:.1f} s; "
+               f"evaluated {table.attrs['workers']}")
     from ..study.summary import distribution, numeric
     from ..study.evaluate import figure_names
     for name in figure_names(evaluate, "tones" if "max_difference_pct" in table else "series"):

@@ -11,6 +11,9 @@ The cluster is a ``dask.distributed.LocalCluster`` over this machine's cores (on
 process per core), or any scheduler's address (``tcp://host:8786``). A worker that dies takes its running
 machines with it; the scheduler gives them to another worker (``distributed.scheduler.allowed-failures``
 times), so no machine is lost. ``workers=0`` evaluates the machines here, one after the other, without Dask.
+A cluster asked for (``workers >= 1`` or a scheduler) starts at once and its workers load the evaluation and
+the compiled kernels while this process prepares the shared plan; by default a cluster starts only where the
+first machine, evaluated here, says it pays for its start. Each part's time is kept (``parts_s``).
 """
 
 from __future__ import annotations
@@ -73,7 +76,7 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
     """
     from ..files import read_target, target_sha256
     from ..files.model_file import load_model
-    from .summary import parse_budget, write_report
+    from .summary import parse_budget
 
     if evaluate_as not in EVALUATIONS:
         raise RequestError("evaluate", f"must be one of {', '.join(EVALUATIONS)}, got {evaluate_as!r}")
@@ -89,37 +92,55 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
     if scheduler is not None and workers is not None:
         raise RequestError("workers", "a scheduler's cluster has its own workers: give --scheduler or --workers")
     budgets = [parse_budget(b) for b in budgets]
-    design = load_model(config)
-    tgt = read_target(target, design.simulator.mount_point)
-    from ..disturbance.targets import ToneTable
-    target_kind = "tones" if isinstance(tgt, ToneTable) else "series"
-    if evaluate_as == "envelope" and target is None:
-        tgt = None                                  # the envelope alone unless a target is asked for
-    from ..loop.results import LoopSettings
-    settings = settings or LoopSettings()
-    if evaluate_as == "campaign":
-        settings.check()
-    machines = (drawn_machines(design, tolerances, samples) if tolerances is not None
-                else swept_machines(design, sweeps))
-    key_columns = list(machines[0].key)
-    drawn_columns = list(machines[0].drawn)
-    figures = figure_names(evaluate_as, target_kind)
-    for name, _, _ in budgets:
-        if name not in figures:
-            raise RequestError("budget", f"{name!r} is not a figure of this study; its figures are "
-                                         f"{', '.join(figures)}")
-    columns = ["machine", *key_columns, *drawn_columns, *figures, "error"]
+    began = _time.perf_counter()
+    parts = {"prepare_s": 0.0, "cluster_start_s": 0.0, "machines_s": 0.0, "report_s": 0.0}
+    # the cluster, where one is asked for, starts now: its workers load while this process prepares
+    with _Cluster(scheduler, workers) as cluster:
+        design = load_model(config)
+        tgt = read_target(target, design.simulator.mount_point)
+        from ..disturbance.targets import ToneTable
+        target_kind = "tones" if isinstance(tgt, ToneTable) else "series"
+        if evaluate_as == "envelope" and target is None:
+            tgt = None                                  # the envelope alone unless a target is asked for
+        from ..loop.results import LoopSettings
+        settings = settings or LoopSettings()
+        if evaluate_as == "campaign":
+            settings.check()
+        machines = (drawn_machines(design, tolerances, samples) if tolerances is not None
+                    else swept_machines(design, sweeps))
+        key_columns = list(machines[0].key)
+        drawn_columns = list(machines[0].drawn)
+        figures = figure_names(evaluate_as, target_kind)
+        for name, _, _ in budgets:
+            if name not in figures:
+                raise RequestError("budget", f"{name!r} is not a figure of this study; its figures are "
+                                             f"{', '.join(figures)}")
+        columns = ["machine", *key_columns, *drawn_columns, *figures, "error"]
 
-    folder = StudyFolder(Path(out))
-    identity = {"design_sha256": design.sha256,
-                "tolerances_sha256": None if tolerances is None else _file_sha(tolerances),
-                "sweep": [dataclasses.asdict(s) for s in sweeps], "target_sha256": target_sha256(target),
-                "evaluate": evaluate_as, "columns": columns,
-                "plan": {"sample_rate": sample_rate, "duration": duration, "ramp": ramp},
-                "settings": json.loads(json.dumps(dataclasses.asdict(settings), default=list))
-                if evaluate_as == "campaign" else None,
-                "envelope": {"band": list(band), "points": points} if evaluate_as == "envelope" else None}
-    folder.start(identity, design.source)
+        folder = StudyFolder(Path(out))
+        identity = {"design_sha256": design.sha256,
+                    "tolerances_sha256": None if tolerances is None else _file_sha(tolerances),
+                    "sweep": [dataclasses.asdict(s) for s in sweeps], "target_sha256": target_sha256(target),
+                    "evaluate": evaluate_as, "columns": columns,
+                    "plan": {"sample_rate": sample_rate, "duration": duration, "ramp": ramp},
+                    "settings": json.loads(json.dumps(dataclasses.asdict(settings), default=list))
+                    if evaluate_as == "campaign" else None,
+                    "envelope": {"band": list(band), "points": points} if evaluate_as == "envelope" else None}
+        folder.start(identity, design.source)
+        return _run_in(cluster, folder, identity, design, machines, columns, key_columns, drawn_columns, figures,
+                       budgets, began, parts, progress, scheduler, workers,
+                       (config, tgt, target, evaluate_as, tolerances, settings, band, points, sample_rate, duration,
+                        ramp))
+
+
+def _run_in(cluster, folder, identity, design, machines, columns, key_columns, drawn_columns, figures, budgets,
+            began, parts, progress, scheduler, workers, plan):
+    """:func:`run` from its folder on: the shared context prepared (while ``cluster`` starts, where one is asked
+    for), the machines evaluated, the table and report written."""
+    import pandas as pd
+
+    from .summary import write_report
+    config, tgt, target, evaluate_as, tolerances, settings, band, points, sample_rate, duration, ramp = plan
     context = _context(folder, design, config, tgt, target, evaluate_as, tolerances, settings, band, points,
                        sample_rate, duration, ramp)
     done = folder.rows(columns)
@@ -127,6 +148,7 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
     pending = [m for m in machines if m.index not in done]
     total = len(machines)
     started = _time.perf_counter()
+    parts["prepare_s"] = started - began
     with _Progress(progress, total, len(machines) - len(pending)) as tell, folder.appender(columns) as append:
         def finished(machine, figures_of):
             row = {"machine": machine.index, **machine.key, **machine.drawn, **figures_of}
@@ -143,17 +165,22 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
             if (_time.perf_counter() - first) * len(pending) < CLUSTER_PAYS * CLUSTER_START_S:
                 workers, used = 0, "here (a small study: quicker than starting a cluster)"
         if pending:
-            _evaluate_all(pending, context, scheduler, workers, finished)
+            if workers == 0:
+                for machine in pending:
+                    finished(machine, evaluate(machine, context))
+            else:
+                parts["cluster_start_s"] = cluster.evaluate(pending, context, finished)
     wall = _time.perf_counter() - started
+    parts["machines_s"] = wall - parts["cluster_start_s"]
     rows = [done[m.index] for m in machines]
     folder.write_rows(columns, rows)
-    import pandas as pd
     table = pd.read_csv(folder.path / RESULTS)
     write_report(folder.path / "report.html", table, {**identity, "design": design.source}, key_columns,
                  drawn_columns, figures, budgets)
     evaluated = total - len(folder_done_before)
-    folder.ran({"machines": total, "evaluated": evaluated, "wall_s": wall, "workers": used})
-    table.attrs.update(evaluated=evaluated, wall_s=wall, workers=used, folder=str(folder.path))
+    parts["report_s"] = _time.perf_counter() - started - wall
+    folder.ran({"machines": total, "evaluated": evaluated, "wall_s": wall, "workers": used, "parts_s": parts})
+    table.attrs.update(evaluated=evaluated, wall_s=wall, workers=used, folder=str(folder.path), parts_s=parts)
     return table
 
 
@@ -193,37 +220,122 @@ def _context(folder, design, config, tgt, target_path, evaluate_as, tolerances, 
     return Context(evaluate_as)
 
 
-def _evaluate_all(machines, context, scheduler, workers, finished) -> None:
-    """Evaluate ``machines``, calling ``finished(machine, figures)`` as each comes back (any order)."""
-    if workers == 0:
-        for machine in machines:
-            finished(machine, evaluate(machine, context))
-        return
+class _Cluster:
+    """The study's Dask cluster: a LocalCluster of ``workers`` processes, or the scheduler at ``scheduler``.
+
+    Where the study asks for one (``--workers K`` with K >= 1, or ``--scheduler``), it starts at once, in a
+    thread, and its workers import the evaluation and load the compiled kernels (:func:`warm_worker`) while
+    this process prepares the design, the machines and the shared plan; otherwise (the default) it starts when
+    the first machine has said that a cluster pays (:func:`run`). :meth:`evaluate` waits for it and returns
+    the seconds it waited.
+    """
+
+    def __init__(self, scheduler, workers):
+        self.scheduler, self.workers = scheduler, workers
+        self._thread = self._stack = self._client = self._error = None
+        if scheduler is not None or (workers is not None and workers > 0):
+            _distributed()                     # refused now, before anything is prepared, if it is not there
+            import threading
+            self._thread = threading.Thread(target=self._start, name="microvib-study-cluster", daemon=True)
+            self._thread.start()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self._thread is not None:
+            self._thread.join()
+        if self._stack is not None:
+            self._stack.close()
+
+    def _start(self):
+        try:
+            self._connect()
+        except BaseException as exc:           # told where the cluster is waited for (evaluate)
+            self._error = exc
+
+    def _connect(self):
+        import contextlib
+        Client, LocalCluster, _ = _distributed()
+        stack = self._stack = contextlib.ExitStack()
+        if self.scheduler is None:
+            import dask
+            # set before each worker process starts, so that numba and BLAS read them when they are imported
+            stack.enter_context(dask.config.set({"distributed.nanny.pre-spawn-environ": WORKER_ENV}))
+            # closed by callbacks, not as context managers: a Client entered in this thread could not be left
+            # in the one that closes it (its current-client context variable belongs to this thread)
+            cluster = LocalCluster(n_workers=self.workers or os.cpu_count(), threads_per_worker=1, processes=True,
+                                   dashboard_address=None, env=WORKER_ENV)
+            stack.callback(cluster.close)
+            self._client = Client(cluster)
+            stack.callback(self._client.close)
+        else:
+            try:
+                self._client = Client(self.scheduler, timeout="30s")
+                stack.callback(self._client.close)
+            except OSError as exc:
+                raise RequestError("scheduler", f"cannot reach the Dask scheduler at {self.scheduler}: "
+                                                f"{exc}") from None
+        self._client.run(warm_worker)
+
+    def evaluate(self, machines, context, finished) -> float:
+        """Evaluate ``machines`` on the cluster, calling ``finished(machine, figures)`` as each comes back (any
+        order); return the seconds spent waiting for the cluster and sending it the shared context."""
+        waited = _time.perf_counter()
+        if self._thread is None:               # the default, now that the first machine said it pays
+            self._start()
+        else:
+            self._thread.join()
+        if self._error is not None:
+            raise self._error
+        _, _, as_completed = _distributed()
+        client = self._client
+        shared = _scatter(client, context)
+        waited = _time.perf_counter() - waited
+        token = hashlib.sha256(str(_time.time_ns()).encode()).hexdigest()[:8]
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        futures = {client.submit(evaluate_on_worker, group, shared, key=f"machines-{group[0].index}-{token}",
+                                 pure=False): group for group in _groups(machines, workers)}
+        for future in as_completed(futures):
+            for machine, figures in zip(futures[future], future.result()):
+                finished(machine, figures)
+        return waited
+
+
+#: Tasks per worker a study's machines are cut into, at least: enough that the last ones to finish keep every
+#: worker busy, few enough that each task's own cost (about 20 ms: sending, scheduling, the result back) stays
+#: small beside its machines' (an open-loop machine takes about 40 ms).
+TASKS_PER_WORKER = 16
+
+
+def _groups(machines, workers: int) -> list:
+    """``machines`` in consecutive groups, one task each: one machine per task up to :data:`TASKS_PER_WORKER`
+    tasks per worker, more per task beyond."""
+    size = max(1, len(machines) // (TASKS_PER_WORKER * workers))
+    return [machines[k:k + size] for k in range(0, len(machines), size)]
+
+
+def _distributed():
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise MicrovibError("a study runs on Dask: pip install \"microvib[study]\" (dask[distributed], pandas), "
                             "or give workers=0 (--workers 0) to evaluate here, one machine after another") from None
-    import contextlib
-    with contextlib.ExitStack() as stack:
-        if scheduler is None:
-            import dask
-            # set before each worker process starts, so that numba and BLAS read them when they are imported
-            stack.enter_context(dask.config.set({"distributed.nanny.pre-spawn-environ": WORKER_ENV}))
-            cluster = stack.enter_context(LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1,
-                                                       processes=True, dashboard_address=None, env=WORKER_ENV))
-            client = stack.enter_context(Client(cluster))
-        else:
-            try:
-                client = stack.enter_context(Client(scheduler, timeout="30s"))
-            except OSError as exc:
-                raise RequestError("scheduler", f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-        shared = _scatter(client, context)
-        token = hashlib.sha256(str(_time.time_ns()).encode()).hexdigest()[:8]
-        futures = {client.submit(evaluate_on_worker, m, shared, key=f"machine-{m.index}-{token}", pure=False): m
-                   for m in machines}
-        for future in as_completed(futures):
-            finished(futures[future], future.result())
+    return Client, LocalCluster, as_completed
+
+
+def warm_worker() -> None:
+    """What every machine of a worker needs, done once as the worker starts: the evaluation imported, one
+    thread, and the compiled kernels loaded (a tiny plan and a tiny play of the built-in model)."""
+    _single_threaded()
+    from ..files import default_target
+    from ..files.model_file import load_model
+    from ..machine.rig import VirtualRig
+    from ..planning import plan_exact
+    from . import evaluate as _  # noqa: F401
+    model = load_model().simulator
+    plan = plan_exact(model, default_target(), sample_rate=20_000.0, duration=0.01, ramp=0.002)
+    VirtualRig(model).run(plan.time, plan.leg_forces)
 
 
 #: What a local cluster takes to start (its workers' processes and imports) [s], measured on 2 cores.
@@ -248,12 +360,12 @@ def _scatter(client, context):
             _time.sleep(0.5 * attempt)
 
 
-def evaluate_on_worker(machine, context):
-    """:func:`~microvib.study.evaluate.evaluate` on a worker thread: the compiled kernels and BLAS on this
-    thread alone (a worker runs one machine per thread; a process imported before its environment was set,
-    as a cluster's may be, would otherwise spread each machine over every core)."""
+def evaluate_on_worker(machines, context):
+    """:func:`~microvib.study.evaluate.evaluate` of each of ``machines`` on a worker thread: the compiled kernels
+    and BLAS on this thread alone (a worker runs one task per thread; a process imported before its environment
+    was set, as a cluster's may be, would otherwise spread each machine over every core)."""
     _single_threaded()
-    return evaluate(machine, context)
+    return [evaluate(machine, context) for machine in machines]
 
 
 def _single_threaded() -> None:
