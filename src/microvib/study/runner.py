@@ -11,9 +11,9 @@ The cluster is a ``dask.distributed.LocalCluster`` over this machine's cores (on
 process per core), or any scheduler's address (``tcp://host:8786``). A worker that dies takes its running
 machines with it; the scheduler gives them to another worker (``distributed.scheduler.allowed-failures``
 times), so no machine is lost. ``workers=0`` evaluates the machines here, one after the other, without Dask.
-A cluster asked for (``workers >= 1`` or a scheduler) starts at once and its workers load the evaluation and
-the compiled kernels while this process prepares the shared plan; by default a cluster starts only where the
-first machine, evaluated here, says it pays for its start. Each part's time is kept (``parts_s``).
+By default a cluster starts only where the first machine, evaluated here, says it pays for its start; its
+workers load the evaluation and the compiled kernels once, and take the machines in groups. Each part's
+time is kept (``parts_s``).
 """
 
 from __future__ import annotations
@@ -94,7 +94,6 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
     budgets = [parse_budget(b) for b in budgets]
     began = _time.perf_counter()
     parts = {"prepare_s": 0.0, "cluster_start_s": 0.0, "machines_s": 0.0, "report_s": 0.0}
-    # the cluster, where one is asked for, starts now: its workers load while this process prepares
     with _Cluster(scheduler, workers) as cluster:
         design = load_model(config)
         tgt = read_target(target, design.simulator.mount_point)
@@ -135,8 +134,8 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
 
 def _run_in(cluster, folder, identity, design, machines, columns, key_columns, drawn_columns, figures, budgets,
             began, parts, progress, scheduler, workers, plan):
-    """:func:`run` from its folder on: the shared context prepared (while ``cluster`` starts, where one is asked
-    for), the machines evaluated, the table and report written."""
+    """:func:`run` from its folder on: the shared context prepared, the machines evaluated (here, or on
+    ``cluster``), the table and report written."""
     import pandas as pd
 
     from .summary import write_report
@@ -221,38 +220,24 @@ def _context(folder, design, config, tgt, target_path, evaluate_as, tolerances, 
 
 
 class _Cluster:
-    """The study's Dask cluster: a LocalCluster of ``workers`` processes, or the scheduler at ``scheduler``.
-
-    Where the study asks for one (``--workers K`` with K >= 1, or ``--scheduler``), it starts at once, in a
-    thread, and its workers import the evaluation and load the compiled kernels (:func:`warm_worker`) while
-    this process prepares the design, the machines and the shared plan; otherwise (the default) it starts when
-    the first machine has said that a cluster pays (:func:`run`). :meth:`evaluate` waits for it and returns
-    the seconds it waited.
-    """
+    """The study's Dask cluster: a LocalCluster of ``workers`` processes, or the scheduler at ``scheduler``,
+    started (or reached) where the machines are sent, its workers then made ready once (:func:`warm_worker`:
+    the evaluation imported, one thread, the compiled kernels loaded) rather than by each first machine.
+    :meth:`evaluate` returns the seconds that took. It is started in this thread: a Dask client made in
+    another is bound to that thread's event loop, and fails beside a client the caller holds (tested)."""
 
     def __init__(self, scheduler, workers):
         self.scheduler, self.workers = scheduler, workers
-        self._thread = self._stack = self._client = self._error = None
+        self._stack = self._client = None
         if scheduler is not None or (workers is not None and workers > 0):
             _distributed()                     # refused now, before anything is prepared, if it is not there
-            import threading
-            self._thread = threading.Thread(target=self._start, name="microvib-study-cluster", daemon=True)
-            self._thread.start()
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
-        if self._thread is not None:
-            self._thread.join()
         if self._stack is not None:
             self._stack.close()
-
-    def _start(self):
-        try:
-            self._connect()
-        except BaseException as exc:           # told where the cluster is waited for (evaluate)
-            self._error = exc
 
     def _connect(self):
         import contextlib
@@ -262,17 +247,13 @@ class _Cluster:
             import dask
             # set before each worker process starts, so that numba and BLAS read them when they are imported
             stack.enter_context(dask.config.set({"distributed.nanny.pre-spawn-environ": WORKER_ENV}))
-            # closed by callbacks, not as context managers: a Client entered in this thread could not be left
-            # in the one that closes it (its current-client context variable belongs to this thread)
-            cluster = LocalCluster(n_workers=self.workers or os.cpu_count(), threads_per_worker=1, processes=True,
-                                   dashboard_address=None, env=WORKER_ENV)
-            stack.callback(cluster.close)
-            self._client = Client(cluster)
-            stack.callback(self._client.close)
+            cluster = stack.enter_context(LocalCluster(n_workers=self.workers or os.cpu_count(),
+                                                       threads_per_worker=1, processes=True,
+                                                       dashboard_address=None, env=WORKER_ENV))
+            self._client = stack.enter_context(Client(cluster))
         else:
             try:
-                self._client = Client(self.scheduler, timeout="30s")
-                stack.callback(self._client.close)
+                self._client = stack.enter_context(Client(self.scheduler, timeout="30s"))
             except OSError as exc:
                 raise RequestError("scheduler", f"cannot reach the Dask scheduler at {self.scheduler}: "
                                                 f"{exc}") from None
@@ -282,12 +263,8 @@ class _Cluster:
         """Evaluate ``machines`` on the cluster, calling ``finished(machine, figures)`` as each comes back (any
         order); return the seconds spent waiting for the cluster and sending it the shared context."""
         waited = _time.perf_counter()
-        if self._thread is None:               # the default, now that the first machine said it pays
-            self._start()
-        else:
-            self._thread.join()
-        if self._error is not None:
-            raise self._error
+        if self._client is None:
+            self._connect()
         _, _, as_completed = _distributed()
         client = self._client
         shared = _scatter(client, context)
