@@ -34,8 +34,10 @@ from .files.model_file import LoadedModel, model_file_text
 from .files.rig_file import model_rig
 from .files import atomic_output, drive_columns, write_columns, write_json, write_text
 from .loop.closed_loop import NOISE_MARGIN, ClosedLoop, LoopSettings, _needed_duration  # noqa: F401  (documented here)
+from .loop.random_control import RandomSettings
 from .disturbance.order_tracking import compare_run_up
 from .machine.rig import RigPlayer  # noqa: F401  (the campaign's player of the virtual rig, importable from here)
+from .disturbance.spectral_target import SpectralTarget
 from .disturbance.targets import CHANNELS
 from .errors import RequestError
 from .disturbance.wheel import RPM
@@ -162,6 +164,18 @@ class _Replaying:
     def __init__(self, player, folder: CampaignFolder):
         self.player, self.folder, self.count = player, folder, 0
 
+    @property
+    def stream(self):
+        """The player's own streaming (:meth:`~microvib.machine.rig.VirtualRig.stream`), where it has one: a
+        streamed play (a random test's) is played again when a campaign goes on, never replayed from the folder."""
+        if not hasattr(self.player, "stream"):
+            raise AttributeError("stream")
+
+        def stream(blocks):
+            self.count += 1
+            return self.player.stream(blocks)
+        return stream
+
     def play(self, time, drive):
         x = self.folder.suffix
         names = ((f"excitation{x}", f"excitation_measured{x}") if self.count == 0
@@ -208,11 +222,18 @@ class _Files:
         x = self.folder.suffix
         self._columns(f"drive_{play.index}{x}", self.columns, play.time, play.drive)
         self._columns(f"measured_{play.index}{x}", WRENCH_COLUMNS, play.time, play.measured)
+        comparison = getattr(play, "level_db", None) is not None and play.comparison
+        if comparison:                      # a random play: its Welch estimate beside the target at its level
+            name = f"spectrum_{play.index}.npz"
+            with atomic_output(self.out / name, "wb") as fh:
+                np.savez(fh, f=comparison.frequencies, cpsd=comparison.measured, target=comparison.target,
+                         dof=comparison.dof)
+            self.folder.wrote(name)
 
 
 def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: dict | None = None,
                  settings: LoopSettings = LoopSettings(), priors: dict | None = None, progress=print,
-                 data_format: str = "csv") -> dict:
+                 data_format: str = "csv", random: RandomSettings | None = None) -> dict:
     """Run the loop; write every drive and measurement, ``summary.json`` and ``report.html`` into ``out_dir``.
 
     Parameters
@@ -221,8 +242,8 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         The design; its ``[measurement]`` table, or ``chain_table``, declares the measuring chain, its
         ``[drive]`` table the drive path it assumes (a hold and no delay when it declares none).
     player : Player
-    target : ToneTable, SampledTarget or WheelModel
-        The wrench the measurement should show.
+    target : ToneTable, SampledTarget, WheelModel or SpectralTarget
+        The wrench the measurement should show (a spectral target: a random test, run as ``random`` says).
     progress : callable
         ``progress(message)`` at each step.
     data_format : {"csv", "npy"}
@@ -241,18 +262,29 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     table = design.values.get("measurement", chain_table or {})
     design_rig = model_rig(design, table)
     settings.check()
-    folder.start({"design_sha256": design.sha256, "settings": _jsonable(dataclasses.asdict(settings)),
-                  "target": _target_identity(target), "chain": _jsonable(table)})
+    random = random or RandomSettings()
+    random.check()
+    spectral = isinstance(target, SpectralTarget)
+    identity = {"design_sha256": design.sha256, "settings": _jsonable(dataclasses.asdict(settings)),
+                "target": _target_identity(target), "chain": _jsonable(table)}
+    if spectral:
+        identity["random_settings"] = _jsonable(dataclasses.asdict(random))
+    folder.start(identity)
     files = _Files(folder, design, table)
     folder.columns = files.columns
     loop = ClosedLoop(design_rig, _Replaying(player, folder), target, settings, priors=priors, progress=progress,
-                      observer=files)
+                      observer=files, random=random)
     result = loop.run()
     s = settings
     x = folder.suffix
-    plays = [{"drive": f"drive_{p.index}{x}", "measured": f"measured_{p.index}{x}", "kind": p.kind,
-              "note": p.note, "duration_s": float(p.time[-1] - p.time[0]),
-              "peak_drive": np.max(np.abs(p.drive), axis=0).tolist(), **p.errors} for p in result.plays]
+    plays = [{"index": p.index, "drive": f"drive_{p.index}{x}", "measured": f"measured_{p.index}{x}", "kind": p.kind,
+              "note": getattr(p, "note", ""), "duration_s": float(p.time[-1] - p.time[0]) if p.time.size else 0.0,
+              "peak_drive": np.max(np.abs(p.drive), axis=0).tolist() if p.time.size else [0.0] * 6, **p.errors}
+             for p in result.plays]
+    if spectral:
+        for entry, p in zip(plays, result.plays):
+            entry.update(level_db=p.level_db, aborted=p.aborted, warnings=p.warnings, clipped=p.clipped.tolist(),
+                         loop_seconds=p.seconds, spectrum=f"spectrum_{p.index}.npz" if p.comparison else None)
     best = result.best
     orders = None
     if best is not None and hasattr(target, "speed") and target.speed.duration > 0:
@@ -262,7 +294,8 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     calibration = cal.summary()
     summary = {
         "kind": "microvib campaign", "design": design.source, "design_sha256": design.sha256,
-        "settings": dataclasses.asdict(s), "target_kind": "tones" if loop.tones else "time series",
+        "settings": dataclasses.asdict(s),
+        "target_kind": "random" if spectral else "tones" if loop.tones else "time series",
         "excitation": f"excitation{x}", "excitation_measured": f"excitation_measured{x}", "frf": "frf.npz",
         "calibrated_model": "calibrated.toml",
         "calibration": {k: v for k, v in calibration.items() if k != "indistinguishable"},
@@ -272,9 +305,13 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         "best_play": best.index if best else None,
         "final_drive": f"drive_{best.index}{x}" if best else None,
         "final_measured": f"measured_{best.index}{x}" if best else None,
-        "final_errors": best.comparison.summary() if best else None,
+        "final_errors": best.comparison.summary() if best and best.comparison is not None else None,
         "final_order_tracking": orders.summary(CHANNELS) if orders is not None else None,
     }
+    if spectral:
+        summary["random_settings"] = dataclasses.asdict(random)
+        summary["target_lines"] = {"first_hz": target.band[0], "last_hz": target.band[1],
+                                   "resolution_hz": target.resolution, "rms": target.rms.tolist()}
     from .report import campaign_report
     write_json(out / "summary.json", summary)
     folder.wrote("summary.json")
@@ -293,5 +330,8 @@ def _jsonable(value):
 
 def _target_identity(target) -> str:
     """A fingerprint of the target's content: its wrench at a fixed grid of times, hashed."""
+    if isinstance(target, SpectralTarget):
+        return hashlib.sha256(np.ascontiguousarray(target.frequencies).tobytes()
+                              + np.ascontiguousarray(target.cpsd).tobytes()).hexdigest()
     t = np.linspace(0.0, 1.0, 257)
     return hashlib.sha256(np.ascontiguousarray(np.asarray(target.wrench(t), dtype=float)).tobytes()).hexdigest()

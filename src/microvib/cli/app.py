@@ -78,7 +78,9 @@ def user_errors(func):
 
 TargetOption = typer.Option(None, "--target", dir_okay=False,
                             help="Target: tone table CSV (frequency_hz,Fx..Mz[,phase_Fx..phase_Mz]), time series "
-                                 "CSV (time,Fx..Mz) or wheel TOML; the paper's Table 4 when omitted.")
+                                 "CSV (time,Fx..Mz), wheel TOML, or (campaign, envelope) a random target: ASD "
+                                 "breakpoints CSV (frequency_hz,Fx_asd..Mz_asd[,coherence_A_B,phase_A_B_deg]) or "
+                                 ".npz (f, cpsd); the paper's Table 4 when omitted.")
 
 
 def _load_target(path, model):

@@ -17,7 +17,8 @@ def envelope(out: Path = typer.Option(..., "--out", dir_okay=False,
                                       help="CSV to write: frequency_hz,Fx..Mz [Hz, N, N m], limit_Fx..limit_Mz."),
              config: Optional[Path] = ConfigOption,
              target: Optional[Path] = typer.Option(None, "--target", dir_okay=False,
-                                                   help="Tone table CSV or wheel TOML whose content and margin to "
+                                                   help="Tone table CSV, wheel TOML or random target (ASD "
+                                                        "breakpoints CSV or .npz) whose content and margin to "
                                                         "show; none when omitted."),
              band: tuple[float, float] = typer.Option((1.0, 2000.0), "--band", metavar="LO HI",
                                                       help="Frequencies LO HI [Hz], log-spaced."),
@@ -27,7 +28,11 @@ def envelope(out: Path = typer.Option(..., "--out", dir_okay=False,
              sample_rate: float = typer.Option(20_000.0, "--sample-rate", help="The target's plan: sample rate "
                                                                               "[Hz]."),
              duration: float = typer.Option(1.0, "--duration", help="The target's plan: length, ramps included [s]."),
-             ramp: float = typer.Option(0.1, "--ramp", help="The target's plan: raised-cosine ramp [s].")):
+             ramp: float = typer.Option(0.1, "--ramp", help="The target's plan: raised-cosine ramp [s]."),
+             crest: float = typer.Option(3.0, "--crest", help="A random target's crest factor: its peaks are this "
+                                                              "many times its RMS."),
+             resolution: float = typer.Option(1.0, "--resolution", help="A random target's line spacing from its "
+                                                                        "breakpoints [Hz].")):
     """The performance envelope: for each axis alone (Fx .. Mz, the others zero) and each frequency, the
     largest sinusoidal amplitude of the base wrench within every limit of the model file (max_force,
     max_stroke, and with [actuators] max_current and max_voltage), and which limit binds.
@@ -37,6 +42,10 @@ def envelope(out: Path = typer.Option(..., "--out", dir_okay=False,
     grow before plan refuses it, from the target's exact plan (--duration, --ramp), with the limit, leg and
     frequency that decide it. Near the stroke-bound low end a finite plan's ramps excite slow motion on top
     of the steady one, so there the plan's margin is smaller than the envelope alone suggests.
+
+    A random target (a spectral density) is told whether it fits: each limit's margin in dB of ASD, from the
+    legs' RMS force, stroke, current and voltage for its spectral matrix, times --crest, with the leg and the
+    line that contributes most; its lines are drawn as the sine of the same power in each line.
 
     Example:
 
@@ -66,11 +75,21 @@ def envelope(out: Path = typer.Option(..., "--out", dir_okay=False,
                             "actuators.max_current, actuators.max_voltage): there is no envelope to draw")
     env = envelope_of(model, np.geomspace(lo, hi, points))
     content = margin = None
+    random = None
     if target is not None:
-        tgt = _load_target(target, model)
-        content = target_content(tgt)
-        typer.echo(f"planning the target ({duration:g} s at {sample_rate:g} Hz) for its margin ...", err=True)
-        margin = target_margin(model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp)
+        from ..disturbance.spectral_target import SpectralTarget
+        from ..files import read_target
+        tgt = read_target(target, model.mount_point, resolution=resolution)
+        if isinstance(tgt, SpectralTarget):
+            from ..planning.random_drive import random_demand
+            random = random_demand(model, tgt.frequencies, tgt.cpsd, crest=crest)
+            amplitude = np.sqrt(2 * tgt.asd * tgt.resolution)
+            content = [(float(f), CHANNELS[c], float(amplitude[k, c]), "random")
+                       for k, f in enumerate(tgt.frequencies) for c in range(6) if amplitude[k, c] > 0]
+        else:
+            content = target_content(tgt)
+            typer.echo(f"planning the target ({duration:g} s at {sample_rate:g} Hz) for its margin ...", err=True)
+            margin = target_margin(model, tgt, sample_rate=sample_rate, duration=duration, ramp=ramp)
     write_envelope(out, env)
     if plot is not None:
         from ..report.envelope_plot import envelope_figure
@@ -85,7 +104,17 @@ def envelope(out: Path = typer.Option(..., "--out", dir_okay=False,
         k = int(np.argmin(amp))
         runs = "; ".join(f"{lim} {a:.4g}-{b:.4g} Hz" for lim, a, b in env.regions(c))
         typer.echo(f"  {name}: smallest {amp[k]:.4g} {UNITS[c]} at {env.frequency_hz[k]:.4g} Hz  ({runs})")
-    if target is not None:
+    if random is not None:
+        units = dict(force="N", stroke="m", current="A", voltage="V")
+        for name, m in random.margin.items():
+            leg = int(np.argmin(m))
+            typer.echo(f"random target, {name}: peak {random.peak[name][leg]:.4g} {units[name]} on leg {leg + 1} "
+                       f"({crest:g} x RMS {random.rms[name][leg]:.4g}), margin {10 * np.log10(m[leg]):+.1f} dB")
+        name, leg, line, m = random.binding
+        if name is not None:
+            typer.echo(f"the random target {'fits' if m >= 1 else 'does not fit'}: {name} binds on leg {leg + 1}, "
+                       f"margin {10 * np.log10(m):+.1f} dB of ASD (the line at {line:g} Hz contributes most)")
+    elif target is not None:
         line = closest_line(env, content)
         if line is not None:
             f, axis, a, cap, ratio = line

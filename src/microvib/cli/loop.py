@@ -380,7 +380,21 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
              engine: bool = typer.Option(False, "--engine", help="Play the rig's machine in the MuJoCo engine "
                                          "instead of the virtual rig: no hold (the engine reads the drive by "
                                          "spline), its own integrator, the rig's noise on the wrench and its delay "
-                                         "and latency; needs the optional extra.")):
+                                         "and latency; needs the optional extra."),
+             resolution: float = typer.Option(1.0, "--resolution", help="Random target: the line spacing of a "
+                                              "breakpoint table's target, and of its control [Hz]."),
+             play_duration: float = typer.Option(30.0, "--play-duration", help="Random target: each play's length, "
+                                                 "ramps included [s]; longer plays average more."),
+             crest: float = typer.Option(3.0, "--crest", help="Random target: the drive's peaks clipped at this many "
+                                         "sigma."),
+             levels: str = typer.Option("-12,-6,-3", "--levels", help="Random target: the levels before full level "
+                                        "[dB], comma-separated."),
+             full_level_plays: int = typer.Option(4, "--full-level-plays", help="Random target: plays at full "
+                                                  "level, at most."),
+             abort_db: float = typer.Option(6.0, "--abort-db", help="Random target: a line or block this far from "
+                                            "the target aborts the play [dB]."),
+             warning_db: float = typer.Option(3.0, "--warning-db", help="Random target: a line or block this far "
+                                              "is reported [dB].")):
     """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
 
     The calibration fits the drive path (hold, delay) and the mechanics to the
@@ -396,6 +410,14 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     calibrated.toml, summary.json and report.html into --out. A campaign that
     fails partway keeps what it measured; the same command again goes on from
     there without playing again what was played.
+
+    A random target (ASD breakpoints CSV or .npz spectral matrix) is a random
+    test: after the calibration, plays at --levels then at full level, each a
+    fresh Gaussian record whose spectral matrix is corrected from the last
+    play's Welch estimate, watched block by block for peak, RMS and line
+    aborts (--abort-db), ramped down on an abort; each play's spectrum is kept
+    (spectrum_N.npz). It meets its tolerance when every line is within 1.5 dB
+    and every coherence within 0.05 of the target.
 
     Exit status: 0 when the tolerance is met, 3 when the plays ended without
     meeting it (the best drive is still kept: summary.json says why it
@@ -442,12 +464,24 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     except RequestError as exc:             # the settings' names, as the options spell them
         names = {"excitation_level": "level", "tolerance_pct": "tolerance", "tolerance_deg": "phase_tolerance"}
         raise RequestError(names.get(exc.parameter, exc.parameter), exc.message) from None
+    from ..loop.random_control import RandomSettings
+    try:
+        level_list = tuple(float(v) for v in levels.split(",") if v.strip())
+    except ValueError:
+        raise RequestError("levels", f"must be numbers [dB] separated by commas, got {levels!r}") from None
+    random = RandomSettings(play_duration=play_duration, crest=crest, levels_db=level_list,
+                            full_level_plays=full_level_plays, abort_db=abort_db, warning_db=warning_db)
+    try:
+        random.check()
+    except RequestError as exc:
+        raise RequestError({"levels_db": "levels"}.get(exc.parameter, exc.parameter), exc.message) from None
     folder = CampaignFolder(out)            # refuses a folder that holds anything but this campaign's leftovers
     design = load_model(config)
     chain = None
     if measurement is not None:
         chain = declared_chain(load_model(measurement).values.get("measurement", {}))
-    tgt = _load_target(target, design.simulator)      # the target read before anything is announced
+    from ..files import read_target
+    tgt = read_target(target, design.simulator.mount_point, resolution=resolution)   # before anything is announced
     if player is not None:
         play = CommandPlayer(player, timeout=player_timeout)
     else:
@@ -475,7 +509,7 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
             typer.echo(f"playing on the rig {rig_path}", err=True)
     try:
         summary = run_campaign(folder, design, play, tgt, chain_table=chain, settings=settings,
-                               progress=lambda m: typer.echo(m, err=True), data_format=data_format)
+                               progress=lambda m: typer.echo(m, err=True), data_format=data_format, random=random)
     except (MicrovibError, Interrupted) as exc:
         folder.fail(str(exc) if isinstance(exc, MicrovibError) else "interrupted")
         kept = folder.kept()
@@ -486,5 +520,5 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
                    "not played again)" if kept else f"nothing was measured; {out} is left as it was", err=True)
         raise typer.Exit(128 + exc.signum if isinstance(exc, Interrupted) else 2) from None
     typer.echo(f"best drive {out / str(summary['final_drive'])}")
-    if not str(summary["stopped"]).startswith("the tolerance is met"):
+    if not str(summary["stopped"]).startswith(("the tolerance is met", "every line within")):
         raise typer.Exit(TOLERANCE_NOT_MET)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import math
 from importlib import resources
 from pathlib import Path
 
@@ -12,49 +11,10 @@ import numpy as np
 from ..errors import InputFileError
 from ..disturbance.targets import CHANNELS, DEFAULT_PHASES_DEG, SampledTarget, ToneTable
 from .series import is_npy, read_time_series
-from .textfile import csv_header, csv_rows, read_text
+from .textfile import csv_header, read_rows
 
 
 DEFAULT_TARGET_NAME = "table4_tones.csv"
-
-
-def _read_rows(path, required, optional=()):
-    """Header and float rows of a CSV file; errors name file, line and column."""
-    path = Path(path)
-    rows = list(csv_rows(path, read_text(path).splitlines()))
-    if not rows:
-        raise InputFileError(str(path), "the file is empty (expected a header line " + ",".join(required) + ")")
-    header_line, header = rows[0]
-    header = [h.strip() for h in header]
-    for name in required:
-        if name not in header:
-            raise InputFileError(str(path), f"missing column {name!r} (header has {', '.join(header)})",
-                                 line=header_line)
-    for name in header:
-        if name not in required and name not in optional:
-            raise InputFileError(str(path), "unknown column (expected " + ", ".join(required + tuple(optional)) + ")",
-                                 line=header_line, column=name)
-    if len(set(header)) != len(header):
-        raise InputFileError(str(path), "duplicate column names", line=header_line)
-    if len(rows) < 2:
-        raise InputFileError(str(path), "no data rows after the header", line=header_line)
-    data = np.empty((len(rows) - 1, len(header)))
-    lines = np.empty(len(rows) - 1, dtype=int)
-    for k, (line, row) in enumerate(rows[1:]):
-        if len(row) != len(header):
-            raise InputFileError(str(path), f"expected {len(header)} values, got {len(row)}", line=line)
-        lines[k] = line
-        for j, cell in enumerate(row):
-            try:
-                value = float(cell)
-            except ValueError:
-                raise InputFileError(str(path), f"not a number: {cell.strip()!r}", line=line,
-                                     column=header[j]) from None
-            if not math.isfinite(value):
-                raise InputFileError(str(path), f"value must be finite, got {cell.strip()!r}", line=line,
-                                     column=header[j])
-            data[k, j] = value
-    return header, data, lines
 
 
 def read_tone_table(path) -> ToneTable:
@@ -64,7 +24,7 @@ def read_tone_table(path) -> ToneTable:
     (Fy lags Fx by 90 deg, My lags Mx by 90 deg, the rest 0).
     """
     phase_cols = tuple(f"phase_{c}" for c in CHANNELS)
-    header, data, lines = _read_rows(path, ("frequency_hz",) + CHANNELS, phase_cols)
+    header, data, lines = read_rows(path, ("frequency_hz",) + CHANNELS, phase_cols)
     col = {name: j for j, name in enumerate(header)}
     freqs = data[:, col["frequency_hz"]]
     for k, f in enumerate(freqs):
@@ -101,11 +61,13 @@ def read_sampled_target(path) -> SampledTarget:
 #: The kinds of target file and how each is recognised, for error messages.
 TARGET_KINDS = ("a tone table (CSV whose header starts frequency_hz,Fx,...,Mz)",
                 "a time series (CSV with a header time,Fx,...,Mz)",
+                "a random target (CSV of breakpoints frequency_hz,Fx_asd,...; or an .npz of f and cpsd)",
                 "a wheel (a .toml file with a [wheel] table)")
 
 
 def target_kind(path) -> str:
-    """``"wheel"``, ``"tones"`` or ``"series"``: the kind of a target file, from its suffix and header.
+    """``"wheel"``, ``"tones"``, ``"series"`` or ``"spectral"``: the kind of a target file, from its suffix and
+    header.
 
     The header is the first line that is neither blank nor a ``#`` comment
     (a UTF-8 byte-order mark is allowed). Raises :class:`InputFileError`
@@ -114,10 +76,15 @@ def target_kind(path) -> str:
     path = Path(path)
     if path.suffix.lower() == ".toml":
         return "wheel"
+    if path.suffix.lower() == ".npz":
+        return "spectral"
     if is_npy(path):
         raise InputFileError(str(path), "a target is " + "; or ".join(TARGET_KINDS) + ", not a .npy file")
     line, header = csv_header(path)
     names = {h.strip() for h in header}
+    from .spectral_target_file import is_spectral_header
+    if is_spectral_header(names):
+        return "spectral"
     if "frequency_hz" in names and "time" not in names:
         return "tones"
     if "time" in names and "frequency_hz" not in names:
@@ -127,15 +94,20 @@ def target_kind(path) -> str:
                          line=line)
 
 
-def read_target(path, mount_point=(0.0, 0.0, 0.0)):
-    """Any target file: tone table, time series or wheel (:func:`target_kind`); Table 4 when ``path`` is None.
+def read_target(path, mount_point=(0.0, 0.0, 0.0), *, resolution: float | None = None):
+    """Any target file: tone table, time series, wheel or random target (:func:`target_kind`); Table 4 when
+    ``path`` is None.
 
     ``mount_point`` [m] is the point in {B} about which a wheel's moments
-    are taken (the model's ``mount_point``).
+    are taken (the model's ``mount_point``); ``resolution`` [Hz] the line spacing of a random target read
+    from breakpoints (1 Hz when None).
     """
     if path is None:
         return default_target()
     kind = target_kind(path)
+    if kind == "spectral":
+        from .spectral_target_file import DEFAULT_RESOLUTION, read_spectral_target
+        return read_spectral_target(path, DEFAULT_RESOLUTION if resolution is None else resolution)
     if kind == "wheel":
         from .wheel_file import load_wheel
         return load_wheel(path, mount_point)

@@ -6,7 +6,10 @@ Shared by the model and wheel files (:mod:`microvib.files.model_file`) and the d
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
+
+import numpy as np
 
 from ..errors import InputFileError
 
@@ -79,3 +82,42 @@ def csv_rows(path, lines):
                 yield reader.line_num, cells
     except csv.Error as exc:
         raise InputFileError(str(path), f"not a CSV file: {exc}") from None
+
+
+def read_rows(path, required, optional=()):
+    """Header and float rows of a CSV file; errors name file, line and column."""
+    path = Path(path)
+    rows = list(csv_rows(path, read_text(path).splitlines()))
+    if not rows:
+        raise InputFileError(str(path), "the file is empty (expected a header line " + ",".join(required) + ")")
+    header_line, header = rows[0]
+    header = [h.strip() for h in header]
+    for name in required:
+        if name not in header:
+            raise InputFileError(str(path), f"missing column {name!r} (header has {', '.join(header)})",
+                                 line=header_line)
+    for name in header:
+        if name not in required and name not in optional:
+            raise InputFileError(str(path), "unknown column (expected " + ", ".join(required + tuple(optional)) + ")",
+                                 line=header_line, column=name)
+    if len(set(header)) != len(header):
+        raise InputFileError(str(path), "duplicate column names", line=header_line)
+    if len(rows) < 2:
+        raise InputFileError(str(path), "no data rows after the header", line=header_line)
+    data = np.empty((len(rows) - 1, len(header)))
+    lines = np.empty(len(rows) - 1, dtype=int)
+    for k, (line, row) in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise InputFileError(str(path), f"expected {len(header)} values, got {len(row)}", line=line)
+        lines[k] = line
+        for j, cell in enumerate(row):
+            try:
+                value = float(cell)
+            except ValueError:
+                raise InputFileError(str(path), f"not a number: {cell.strip()!r}", line=line,
+                                     column=header[j]) from None
+            if not math.isfinite(value):
+                raise InputFileError(str(path), f"value must be finite, got {cell.strip()!r}", line=line,
+                                     column=header[j])
+            data[k, j] = value
+    return header, data, lines

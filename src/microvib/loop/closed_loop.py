@@ -51,18 +51,21 @@ from __future__ import annotations
 import numpy as np
 
 from ..disturbance.spectrum import compare_series, compare_tones, content_band
+from ..disturbance.spectral_target import SpectralTarget
 from ..disturbance.targets import ToneTable
 from ..disturbance.wheel import WheelModel, wheel_tone_table
 from ..errors import LimitError, MicrovibError
 from ..mechanics.modes import normal_modes
 from ..planning.limits import check_drive_limits
+from ..planning.random_drive import check_random_limits
 from ..planning.request import ramped_over
 from .calibration import MODE_MARGIN, Calibration, calibrate
 from .identification import FrequencyResponse, estimate_frf, random_excitation
 from .iteration import ramped_tones, series_noise_floor_pct, stop_reason
 from .records import low_band_record, tone_phasors
-from .results import Excitation, LoopResult, LoopSettings, Observer, Play, score
+from .results import Excitation, LoopResult, LoopSettings, Observer, Play, interactive_progress, score
 from .play_learner import PlayLearner
+from .random_control import RandomControl, RandomSettings
 from .steps import (NOISE_MARGIN, GainMemory, Iteration, _needed_duration, _series_errors, _tone_errors, _tone_noise,
                     iterate_drive, plan_for, planned_correction)
 
@@ -77,16 +80,6 @@ SERIES_FLOOR_STOP = 1.25
 LOW_BAND_FACTOR = 1.2
 
 
-def _interactive_progress():
-    """Where no ``progress`` is given: each step told on standard error in an interactive session (a terminal
-    or a notebook), as the command line tells it; nothing in a script whose output goes elsewhere."""
-    import sys
-    interactive = hasattr(sys, "ps1") or "ipykernel" in sys.modules or sys.stderr.isatty()
-    if not interactive:
-        return lambda message: None
-    return lambda message: print(message, file=sys.stderr, flush=True)
-
-
 class ClosedLoop:
     """The loop of one target on one machine (the module docstring).
 
@@ -97,9 +90,11 @@ class ClosedLoop:
         (:func:`microvib.files.model_file.model_rig`).
     player : Player
         ``play(time, drive) -> measured``.
-    target : ToneTable, SampledTarget or WheelModel
-        The wrench the measurement should show.
+    target : ToneTable, SampledTarget, WheelModel or SpectralTarget
+        The wrench the measurement should show; a spectral target is a random test (:mod:`.random_control`).
     settings : LoopSettings
+    random : RandomSettings, optional
+        How a random test is run (its plays, levels and limits).
     priors : dict, optional
         The calibration's prior spreads by tolerance key.
     progress : callable, optional
@@ -110,8 +105,10 @@ class ClosedLoop:
     """
 
     def __init__(self, design_rig, player, target, settings: LoopSettings = LoopSettings(), *, priors=None,
-                 progress=None, observer=None):
+                 progress=None, observer=None, random: RandomSettings | None = None):
         settings.check()
+        self.random = random or RandomSettings()
+        self.random.check()
         if isinstance(target, WheelModel) and not target.is_run_up:
             target = wheel_tone_table(target)        # a constant-speed wheel is its tones, as iterate and compare take it
         if isinstance(target, ToneTable):
@@ -124,7 +121,7 @@ class ClosedLoop:
         self.target = target
         self.settings = settings
         self.priors = priors or {}
-        self.progress = progress or _interactive_progress()
+        self.progress = progress or interactive_progress()
         self.observer = observer or Observer()
         self.tones = isinstance(target, ToneTable)
         self.highest_mode = float(np.max(normal_modes(design_rig.machine).frequencies_hz))
@@ -325,6 +322,9 @@ class ClosedLoop:
     def run(self) -> LoopResult:
         """Excite, identify, calibrate, plan, play and iterate until a stop (the module docstring)."""
         s = self.settings
+        spectral = isinstance(self.target, SpectralTarget)
+        if spectral:                                # refused before any play where the design cannot make it
+            check_random_limits(self.model, self.target.frequencies, self.target.cpsd, crest=self.random.crest)
         excitation = self.excite()
         frf = self.identify(excitation)
         self.progress("calibrate the design to the identified response and the excitation's low band")
@@ -337,11 +337,15 @@ class ClosedLoop:
                                   "not planning on it: the design's plan, and the identified response for the steps"))
         self.observer.calibrated(cal, trusted)
         result = LoopResult(excitation, frf, cal, trusted)
-        self._iterate(result, frf)
+        if spectral:
+            result.stopped = RandomControl(self, self.target, self.random, self.step_response(cal, trusted, frf),
+                                           cal.model if trusted else self.model).run(result.plays)
+        else:
+            self._iterate(result, frf)
         best = result.best
         if best is not None:
             self.progress(f"{result.stopped}; the best play is play {best.index} ({best.kind}), "
-                          f"{best.error:.4g} %")
+                          f"{best.error:.4g} {'dB RMS' if spectral else '%'}")
         return result
 
     def _candidate(self, plan_rig, duration, corrections=None, drive=None, *, kind: str, note: str):

@@ -14,6 +14,16 @@ from .calibration import Calibration
 from .identification import FrequencyResponse
 
 
+def interactive_progress():
+    """Where no ``progress`` is given: each step told on standard error in an interactive session (a terminal
+    or a notebook), as the command line tells it; nothing in a script whose output goes elsewhere."""
+    import sys
+    interactive = hasattr(sys, "ps1") or "ipykernel" in sys.modules or sys.stderr.isatty()
+    if not interactive:
+        return lambda message: None
+    return lambda message: print(message, file=sys.stderr, flush=True)
+
+
 @dataclass(frozen=True)
 class LoopSettings:
     """What the loop asks of the hardware: rates, durations, levels, and when to stop."""
@@ -102,6 +112,11 @@ class Play:
     reference: np.ndarray | None = None     #: a series' reference (n, 6)
     note: str = ""
 
+    @property
+    def noise_floor(self) -> float:
+        """The error the noise alone would give, in the unit of :attr:`error` [%]."""
+        return self.noise_floor_pct
+
 
 @dataclass
 class LoopResult:
@@ -118,13 +133,15 @@ class LoopResult:
 
     @property
     def best(self) -> Play | None:
-        """The play with the smallest error less likely to be noise: the smallest ``error + 2 noise``."""
-        return min(self.plays, key=score) if self.plays else None
+        """The play with the smallest error less likely to be noise: the smallest ``error + 2 noise`` (of a
+        random test, among its plays at full level)."""
+        plays = [p for p in self.plays if getattr(p, "level_db", 0.0) == 0.0] or self.plays
+        return min(plays, key=score) if plays else None
 
 
 def score(play: Play) -> float:
     """A play's error with twice its noise added: a noisy play's small error may be luck."""
-    return play.error + 2.0 * play.noise_floor_pct
+    return play.error + 2.0 * play.noise_floor
 
 
 class Observer:

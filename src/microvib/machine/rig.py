@@ -58,7 +58,7 @@ from threadpoolctl import threadpool_limits
 
 from ..mechanics import compiled
 from .drive_path import DEFAULT_PATH, DrivePath
-from ..errors import ModelError
+from ..errors import MicrovibError, ModelError
 from .measurement import MeasurementChain
 from ..mechanics.model import KeepsDerived, Simulator
 from .plate import ForcePlate
@@ -345,6 +345,16 @@ class VirtualRig(KeepsDerived):
         """The measured wrench (n, 6) for a drive of leg forces (n, 6) at uniform ``time`` (:class:`Player`)."""
         return self.run(time, drive).measured
 
+    def stream(self, blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> Iterator[np.ndarray]:
+        """Each block's measured wrench (k, 6) as it is played (a streaming :class:`Player`: the caller may
+        change the blocks it gives from what it measured, as a controller's abort does)."""
+        try:
+            for piece in self.run_blocks(blocks):
+                yield piece.measured
+        except TooLargeForLinear as exc:
+            raise MicrovibError(f"the motion left the linear machine's range while streaming ({exc}); play with "
+                                "fidelity='nonlinear'") from None
+
     def run(self, time: np.ndarray, drive: np.ndarray) -> RigRun:
         """The whole play of one drive in memory (:meth:`run_blocks` for long ones)."""
         pieces = self.blocks_or_nonlinear(lambda: [(time, drive)])
@@ -497,3 +507,14 @@ class RigPlayer:
         import hashlib
         digest = hashlib.sha256(np.ascontiguousarray(drive, dtype=float).tobytes()).hexdigest()
         return self.rig.for_drive(digest).play(time, drive)
+
+    def stream(self, blocks):
+        """:meth:`VirtualRig.stream`, its noise drawn from the first block's bytes."""
+        import hashlib
+        import itertools
+        pieces = iter(blocks)
+        first = next(pieces, None)
+        if first is None:
+            return iter(())
+        digest = hashlib.sha256(np.ascontiguousarray(first[1], dtype=float).tobytes()).hexdigest()
+        return self.rig.for_drive(digest).stream(itertools.chain([first], pieces))

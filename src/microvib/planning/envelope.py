@@ -80,25 +80,36 @@ class Envelope:
                 for f, amp, lim in zip(self.frequency_hz, self.amplitude, self.binding)]
 
 
-def _per_unit_wrench(model: Simulator, frequencies) -> dict:
-    """Each quantity a limit is set on, per unit wrench amplitude on each axis: (f, 6 axes, 6 legs) magnitudes."""
+def wrench_demand(model: Simulator, frequencies) -> dict:
+    """Each quantity a limit is set on, per unit wrench on each axis: complex (f, 6 legs, 6 axes).
+
+    Column ``a`` at line ``f`` is the legs' force [N], stroke [m] and with coils current [A] (the current
+    amplifier's command where it has a bandwidth) and voltage [V] for a unit sinusoidal wrench on axis ``a``
+    (the module docstring); a random target's demands are ``Q S Q^H`` of its spectral matrix ``S``
+    (:mod:`microvib.planning.random_drive`).
+    """
     f = np.atleast_1d(np.asarray(frequencies, dtype=float))
     G = frequency_response(model, f)                              # leg forces -> wrench (f, 6, 6)
     F = np.linalg.solve(G, np.broadcast_to(np.eye(6), G.shape))   # column a: forces for a unit wrench on axis a
     J = leg_jacobian(model, np.zeros(6))[0]
     stroke = J @ (motion_response(model, f) @ F)                  # (f, legs, axes)
-    out = {"force": np.abs(F), "stroke": np.abs(stroke)}
+    out = {"force": F, "stroke": stroke}
     coils = model.actuators
     if coils is not None:
         K = coils.force_constant[None, :, None]
         current = F / K
         w = 2 * np.pi * f[:, None, None]
         R, L = coils.resistance[None, :, None], coils.inductance[None, :, None]
-        voltage = (R + 1j * w * L) * current + 1j * w * K * stroke
-        demand = np.abs(current)
+        out["voltage"] = (R + 1j * w * L) * current + 1j * w * K * stroke
+        out["current"] = current
         if coils.amplifier == "current" and coils.current_bandwidth is not None:   # the loop's command, i (1 + i f/fc)
-            demand = np.maximum(demand, np.abs(current * (1 + 1j * f[:, None, None] / coils.current_bandwidth)))
-        out["current"], out["voltage"] = demand, np.abs(voltage)
+            out["current"] = current * (1 + 1j * f[:, None, None] / coils.current_bandwidth)
+    return out
+
+
+def _per_unit_wrench(model: Simulator, frequencies) -> dict:
+    """Each quantity a limit is set on, per unit wrench amplitude on each axis: (f, 6 axes, 6 legs) magnitudes."""
+    out = {k: np.abs(v) for k, v in wrench_demand(model, frequencies).items()}     # |i (1 + i f/fc)| >= |i|
     return {k: np.swapaxes(v, 1, 2) for k, v in out.items()}      # (f, axes, legs)
 
 

@@ -30,6 +30,8 @@ def campaign_report(summary: dict, result, design_rig, fs: float, model, orders=
         return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
 
     plays = summary["plays"]
+    if summary["target_kind"] == "random":
+        return _random_report(summary, result, design_rig, fs, model, img)
     tones = summary["target_kind"] == "tones"
     key = "max_difference_pct" if tones else "rms_error_pct"
     f = frf.frequency_hz
@@ -93,5 +95,59 @@ played records' low band: design {cal.misfit_design_pct:.3g} %, calibrated {cal.
 {figures[1]}
 <h2>Parameters</h2>{params}
 <h2>Drive peaks against the limit</h2>{peaks}
+</body></html>
+"""
+
+
+def _calibration_section(summary, result, design_rig, fs: float, model, img) -> str:
+    """The identified response against the design and the calibrated model, the verdict and the parameters."""
+    from . import plots
+    cal, frf = result.calibration, result.frf
+    f = frf.frequency_hz
+    excited = summary["settings"]["excitation_band"]
+    lines = ((f >= max(1.0, excited[0])) & (f <= excited[1]) & np.all(np.isfinite(frf.H), axis=(1, 2))
+             & (np.min(frf.coherence, axis=1) >= 0.5))
+    if not np.any(lines):
+        lines = (f >= 1.0) & np.all(np.isfinite(frf.H), axis=(1, 2))
+    figure = img(plots.frf_comparison_figure(f[lines], frf.H[lines], {
+        "design": design_rig.response(f[lines], fs), "calibrated": cal.rig.response(f[lines], fs)},
+        band=cal.band_hz if cal.lines else None,
+        units="N/V, N m/V" if model.actuators is not None else "N/N, N m/N"),
+        "measured response against the design and the calibrated model")
+    params = _table(["parameter", "design", "fitted", "change", "uncertainty", "unit"],
+                    [[p.name, p.design, v, v - p.design, sd, p.unit] for p, v, sd in
+                     zip(cal.parameters, cal.fitted, cal.uncertainty)], fmt="{:.5g}")
+    used = ("The drive's matrix used this calibration." if result.trusted else
+            "The drive's matrix did not use this calibration: the identified response in its band, the design elsewhere.")
+    return (f"<h2>Identified response, design and calibrated model</h2><pre>{html.escape(cal.verdict())}</pre>"
+            f"<p>{used}</p>{figure}<h2>Parameters</h2>{params}")
+
+
+def _random_report(summary, result, design_rig, fs: float, model, img) -> str:
+    """A random test's page: the level schedule and each play's figures of merit, the best full-level play's
+    ASDs against the target's bands and its coherences, then the calibration."""
+    from . import random_plots
+    settings = summary["random_settings"]
+    rows = [[p["index"], p["kind"], p.get("rms_db", float("nan")), p.get("max_abs_db", float("nan")),
+             100 * p.get("within_1_5_db", float("nan")), p.get("max_coherence_error", float("nan")),
+             p.get("noise_rms_db", float("nan")), p.get("dof", float("nan")), p["aborted"] or ""] for p in summary["plays"]]
+    table = _table(["play", "kind", "RMS dB error (worst axis)", "largest |dB|", "lines within 1.5 dB [%]",
+                    "coherence error", "averaging alone [dB RMS]", "dof", "aborted"], rows, fmt="{:.4g}")
+    best = result.best
+    figures = ""
+    if best is not None and best.comparison is not None:
+        figures = (f"<h2>Play {best.index} ({html.escape(best.kind)})</h2>"
+                   f"<pre>{html.escape(best.comparison.table())}</pre>"
+                   + img(random_plots.asd_figure(best.comparison, warning_db=settings["warning_db"],
+                                                 abort_db=settings["abort_db"]), "ASD per axis")
+                   + img(random_plots.coherence_figure(best.comparison), "coherences"))
+    return f"""<!doctype html><html><head><meta charset="utf-8"><title>microvib random campaign</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} table{{border-collapse:collapse;margin:1em 0}}
+td,th{{border:1px solid #bbb;padding:2px 6px;text-align:right}} img{{max-width:100%}}</style></head><body>
+<h1>microvib random campaign</h1>
+<p>Design: {html.escape(summary['design'])}. {html.escape(str(summary['stopped']))}.</p>
+<h2>Levels and plays</h2>{table}
+{figures}
+{_calibration_section(summary, result, design_rig, fs, model, img)}
 </body></html>
 """

@@ -41,6 +41,10 @@ def envelope_figure(env, content=None, margin=None, title: str = "performance en
             ax.set_ylim(bottom=floor)
         if content:
             rows = [(fk, a, what) for fk, axis, a, what in content if axis == CHANNELS[c]]
+            lines = [(fk, a) for fk, a, w in rows if w == "random"]
+            if lines:
+                fk, a = np.array(lines).T
+                ax.loglog(fk, a, "k", lw=0.8, label="random target: the sine of each line's power")
             for what, marker in (("tone", "x"), ("harmonic", ".")):
                 pts = [(fk, a) for fk, a, w in rows if w == what]
                 if pts:
