@@ -21,6 +21,9 @@ them is what the averaging allows, not the control's.
 **Figures of merit** (:func:`compare_spectra`), those of the field's controllers, so results compare: per
 channel the RMS dB error over the lines, the largest |dB| error and the fractions of lines within +-1.5 and
 +-3 dB; the trace (sum of the ASDs) error; and the coherence and the phase between axes against the target.
+A coherence estimate scatters too: :func:`coherence_sigma` (Bendat and Piersol) says by how much, and
+:func:`coherence_band` how far the largest of many lines strays by averaging alone; the summary gives both
+the largest error and that band.
 """
 
 from __future__ import annotations
@@ -177,6 +180,28 @@ def coherence_noise(dof: float, probability: float = BAND_PROBABILITY) -> float:
     return float(1.0 - (1.0 - probability) ** (1.0 / (n - 1.0)))
 
 
+def coherence_sigma(target_coherence, dof: float) -> np.ndarray:
+    """The standard deviation of an estimated coherence of true value ``gamma^2`` from ``n = dof / 2``
+    averages: ``sqrt(2) |gamma| (1 - gamma^2) / sqrt(n)`` (Bendat and Piersol, Random Data, eq. 9.82, its
+    relative error times ``gamma^2``), and ``1 / n`` (the Beta(1, n - 1) law's) where that is larger, near 0
+    and 1."""
+    g2 = np.clip(np.asarray(target_coherence, dtype=float), 0.0, 1.0)
+    n = max(dof / 2.0, 1.0)
+    return np.maximum(np.sqrt(2.0 * g2) * (1.0 - g2) / np.sqrt(n), 1.0 / n)
+
+
+def coherence_band(target_coherence, dof: float, count: int, probability: float = BAND_PROBABILITY) -> np.ndarray:
+    """How far ``count`` coherence estimates stray from their true values ``gamma^2`` from averaging alone, all
+    within it at ``probability``: each at ``q = probability^(1/count)``, the Beta law's quantile
+    ``1 - (1 - q)^(1/(n - 1))`` where ``gamma^2 = 0`` and ``z_q`` :func:`coherence_sigma` elsewhere (the larger
+    of the two near 0), ``n = dof / 2``."""
+    q = probability ** (1.0 / max(int(count), 1))
+    n = max(dof / 2.0, 1.0 + 1e-9)
+    zero = 1.0 - (1.0 - q) ** (1.0 / (n - 1.0))
+    return np.maximum(stats.norm.ppf(0.5 + 0.5 * q) * coherence_sigma(target_coherence, dof) * (
+        np.asarray(target_coherence) > 0), zero)
+
+
 def dof_for_band(half_width_db: float, lines: int, probability: float = 0.95) -> float:
     """The degrees of freedom at which ``lines`` independent ASD lines all lie within ``+-half_width_db`` of the
     truth with ``probability`` (from averaging alone): the averaging a +-1.5 dB specification asks."""
@@ -186,6 +211,20 @@ def dof_for_band(half_width_db: float, lines: int, probability: float = 0.95) ->
         mid = np.sqrt(lo * hi)
         a, b = chi2_band_db(mid, per_line)
         if max(-a, b) > half_width_db:
+            lo = mid
+        else:
+            hi = mid
+    return float(hi)
+
+
+def dof_for_coherence(tolerance: float, target_coherence, count: int, probability: float = 0.95) -> float:
+    """The degrees of freedom at which ``count`` coherence estimates of true values ``target_coherence`` all
+    lie within ``tolerance`` with ``probability`` (:func:`coherence_band`)."""
+    g2 = np.atleast_1d(np.asarray(target_coherence, dtype=float))
+    lo, hi = 2.0, 1e9
+    for _ in range(80):
+        mid = np.sqrt(lo * hi)
+        if np.max(coherence_band(g2, mid, count, probability)) > tolerance:
             lo = mid
         else:
             hi = mid
@@ -264,6 +303,7 @@ class SpectralComparison:
         trace = self.trace_db_error[np.isfinite(self.trace_db_error)]
         pairs = np.triu(np.ones((6, 6), bool), 1) & active[:, None] & active[None, :]
         coherence = np.abs(self.coherence_error[:, pairs])
+        band = coherence_band(coherence_of(self.target)[:, pairs], self.dof, coherence.size)
         phase = np.abs(self.phase_error_deg[:, pairs])
         low, high = chi2_band_db(self.dof)
         return {
@@ -274,6 +314,8 @@ class SpectralComparison:
             "within_3_db": float(np.mean(np.abs(values) <= 3.0)) if values.size else float("nan"),
             "trace_rms_db": float(np.sqrt(np.mean(trace ** 2))) if trace.size else float("nan"),
             "max_coherence_error": float(np.max(coherence)) if coherence.size else 0.0,
+            "coherence_noise_band": float(np.max(band)) if band.size else 0.0,
+            "coherence_beyond_band": float(np.max(coherence - band)) if band.size else 0.0,
             "max_phase_error_deg": float(np.nanmax(phase)) if np.any(np.isfinite(phase)) else 0.0,
             "dof": float(self.dof),
             "noise_rms_db": noise_rms_db(self.dof),
@@ -289,7 +331,8 @@ class SpectralComparison:
         for name, c in s["channels"].items():
             rows.append(f"{name:8s} {c['rms_db']:8.3f} {c['max_abs_db']:9.3f} {100 * c['within_1_5_db']:8.1f}% "
                         f"{100 * c['within_3_db']:6.1f}%")
-        rows.append(f"trace RMS {s['trace_rms_db']:.3f} dB; coherence error <= {s['max_coherence_error']:.3f}; "
+        rows.append(f"trace RMS {s['trace_rms_db']:.3f} dB; coherence error <= {s['max_coherence_error']:.3f} "
+                    f"(the averaging alone: {s['coherence_noise_band']:.3f} over these lines); "
                     f"phase error <= {s['max_phase_error_deg']:.1f} deg; averaging alone: {s['noise_rms_db']:.3f} dB "
                     f"RMS, {s['band_db'][0]:+.2f}/{s['band_db'][1]:+.2f} dB and a coherence of "
                     f"{s['coherence_noise']:.3f} between uncorrelated axes at {100 * s['band_probability']:g} % "

@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..disturbance.cross_spectra import (RunningWelch, SpectralComparison, chi2_band_db, compare_spectra,
-                                         dof_for_band, noise_rms_db)
-from ..disturbance.spectral_target import CHANNELS, SpectralTarget
+                                         dof_for_band, dof_for_coherence, noise_rms_db)
+from ..disturbance.spectral_target import CHANNELS, SpectralTarget, coherence_of
 from ..errors import LimitError, MicrovibError, RequestError
 from ..planning.limits import check_drive_limits
 from ..planning.random_drive import check_random_limits, drive_cpsd, frame_lines, synthesize
@@ -262,14 +262,27 @@ class RandomControl:
                 return f"every line within {s.tolerance_db:g} dB and every coherence within " \
                        f"{s.coherence_tolerance:g} after {k} plays"
             if level == 0.0 and e["rms_db"] <= FLOOR_STOP * e["noise_rms_db"]:
-                needed = dof_for_band(s.tolerance_db, int(np.sum(play.comparison.active)) * self.target.frequencies.size)
+                lines, coherence = self.averaging_needed(play.comparison)
                 return (f"at the statistical floor after {k} plays: {e['rms_db']:.3g} dB RMS, the averaging alone "
-                        f"{e['noise_rms_db']:.3g} dB ({e['dof']:.0f} dof); every line within {s.tolerance_db:g} dB "
-                        f"would need about {needed:.0f} dof (plays {needed / e['dof']:.1f} times as long)")
+                        f"{e['noise_rms_db']:.3g} dB ({e['dof']:.0f} dof); at 95 % every line within "
+                        f"{s.tolerance_db:g} dB would need about {lines:.0f} dof (plays {lines / e['dof']:.1f} times as "
+                        f"long), every coherence within {s.coherence_tolerance:g} about {coherence:.0f} dof "
+                        f"({coherence / e['dof']:.1f} times)")
             started = _time.perf_counter()
             Sd = self.corrected(Sd, play)
             play.seconds["correction"] = _time.perf_counter() - started
         return f"{len(self.schedule())} plays done"
+
+    def averaging_needed(self, comparison: SpectralComparison) -> tuple[float, float]:
+        """The degrees of freedom at which, from averaging alone, every line would be within the tolerance and
+        every coherence within its tolerance, at 95 % (:func:`~microvib.disturbance.cross_spectra.dof_for_band`)."""
+        s = self.settings
+        active = comparison.active
+        lines = dof_for_band(s.tolerance_db, int(np.sum(active)) * comparison.frequencies.size)
+        pairs = np.triu(np.ones((6, 6), bool), 1) & active[:, None] & active[None, :]
+        g2 = coherence_of(comparison.target)[:, pairs]
+        coherence = dof_for_coherence(s.coherence_tolerance, g2, g2.size) if g2.size else 0.0
+        return lines, coherence
 
     def corrected(self, Sd, play: RandomPlay) -> np.ndarray:
         """The drive's matrix corrected from ``play`` (the module docstring, 4)."""
