@@ -337,25 +337,30 @@ def test_a_random_campaign_on_the_command_line_keeps_each_play_its_spectrum_and_
 @pytest.mark.parametrize("kind", ["no hold, 1.2 ms", "mount at 180 Hz", "hold, 0.55 ms"])
 def test_a_random_target_on_machines_with_another_drive_path_or_a_mount_at_the_floor_by_full_level(kind):
     """The whole loop (excite, identify, calibrate, then the random test) on machines drawn as built, each with
-    a drive path or a mount it is not told, with the rig's noise: a plateau with roll-offs, 30-500 Hz, six
-    axes, Fx and My coherent at 0.5. At full level every axis' RMS dB error is at most 0.5 dB and at the
-    averaging's floor, every line is within 1.5 dB, and no play is aborted."""
+    a drive path or a mount it is not told, with the rig's noise, for the shipped target of a launch
+    specification's shape (20 Hz to 1 kHz, six axes, Fx and My coherent), at 4 Hz: its low lines are near the
+    suspension modes, so the drive is planned. At full level every axis' RMS dB error is at most 0.5 dB and at
+    the averaging's floor, every line within 1.5 dB (or the band the averaging allows over all lines),
+    every coherence within its band, and no play is aborted."""
+    from importlib import resources
+
     from test_loop import _design_rig, _zoo_case
 
+    from microvib.files.spectral_target_file import read_spectral_target
     from microvib.loop.closed_loop import ClosedLoop, LoopSettings
     from microvib.loop.random_control import RandomSettings
     from microvib.machine.rig import RigPlayer
-    fb = np.array([30.0, 60.0, 300.0, 500.0])
-    shape = np.array([0.25, 1.0, 1.0, 0.36])
-    asd = shape[:, None] * np.array([4e-4, 4e-4, 4e-4, 4e-6, 4e-6, 4e-6])[None, :]
-    target = from_breakpoints(fb, asd, resolution=2.0, coherence={(0, 4): [0.5] * 4}, phase_deg={(0, 4): [30] * 4})
+    target = read_spectral_target(resources.files("microvib.data").joinpath("random_gevs_shape.csv"), 4.0)
     rig, declared = _zoo_case(kind)
-    result = ClosedLoop(_design_rig(declared), RigPlayer(rig), target, LoopSettings(),
-                        random=RandomSettings(play_duration=45.0, seed=5)).run()
+    loop = ClosedLoop(_design_rig(declared), RigPlayer(rig), target, LoopSettings(),
+                      random=RandomSettings(play_duration=24.0, seed=5))
+    result = loop.run()
     assert result.trusted, result.calibration.verdict()
     assert all(p.aborted is None for p in result.plays), result.stopped
+    assert [p.level_db for p in result.plays[:3]] == [-12.0, -6.0, -3.0]
     full = [p for p in result.plays if p.kind == "full level"]
-    assert full and [p.level_db for p in result.plays[:3]] == [-12.0, -6.0, -3.0]
     e = full[0].errors
     assert all(c["rms_db"] <= min(0.5, 1.25 * e["noise_rms_db"]) for c in e["channels"].values()), e["channels"]
-    assert e["max_abs_db"] <= 1.5 and e["coherence_beyond_band"] <= 0, e
+    low, high = chi2_band_db(e["dof"], 0.99 ** (1 / (6 * target.frequencies.size)))
+    assert e["max_abs_db"] <= max(1.5, -low, high), e
+    assert e["coherence_beyond_band"] <= 0, e

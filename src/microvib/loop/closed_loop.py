@@ -339,7 +339,8 @@ class ClosedLoop:
         result = LoopResult(excitation, frf, cal, trusted)
         if spectral:
             result.stopped = RandomControl(self, self.target, self.random, self.step_response(cal, trusted, frf),
-                                           cal.model if trusted else self.model).run(result.plays)
+                                           cal.model if trusted else self.model,
+                                           cal.rig if trusted else self.design_rig).run(result.plays)
         else:
             self._iterate(result, frf)
         best = result.best

@@ -23,9 +23,10 @@ calibration, as a MIMO random controller runs a test:
    ``M = P^-1 (P S_t P)^(1/2) P^-1`` with ``P = S_m^(1/2)``; the identity where the play met the target) maps the
    measured wrench's spectrum onto the target's; through the model it is the drive's
    ``T = H^+ M^b H``, ``S_d <- T S_d T^H``. The power ``b`` per line is
-   ``gain e^2 / (e^2 + sigma^2)``, ``e`` the line's RMS dB error over the axes and ``sigma`` the averaging's
-   own (:func:`~microvib.disturbance.cross_spectra.noise_rms_db`): what is noise is corrected less, so the
-   drive averages its estimates instead of chasing them.
+   ``gain max(0, 1 - sigma^2 / e^2)``, ``e`` the line's RMS dB error over the axes and ``sigma`` the averaging's
+   own (:func:`~microvib.disturbance.cross_spectra.noise_rms_db`): only the error's excess over the noise is
+   corrected, so the drive does not take the estimates' noise in (a full step on noise would add it, play after
+   play).
 5. **Stops** at full level when every line of every axis is within :attr:`RandomSettings.tolerance_db` and the
    coherences within :attr:`RandomSettings.coherence_tolerance` of the target, after the full-level plays, or
    on an abort.
@@ -33,6 +34,7 @@ calibration, as a MIMO random controller runs a test:
 
 from __future__ import annotations
 
+import dataclasses
 import time as _time
 from dataclasses import dataclass, field
 
@@ -42,6 +44,7 @@ from ..disturbance.cross_spectra import (RunningWelch, SpectralComparison, chi2_
                                          dof_for_band, dof_for_coherence, noise_rms_db)
 from ..disturbance.spectral_target import CHANNELS, SpectralTarget, coherence_of
 from ..errors import LimitError, MicrovibError, RequestError
+from ..mechanics.modes import normal_modes
 from ..planning.limits import check_drive_limits
 from ..planning.random_drive import check_random_limits, drive_cpsd, frame_lines, synthesize
 
@@ -53,6 +56,14 @@ LINE_ABORT_DOF = 16.0
 #: A full-level play whose largest channel's RMS dB error is within this factor of the averaging's own is at
 #: the statistical floor: the loop stops (more plays would only add the estimates' noise to the drive).
 FLOOR_STOP = 1.25
+#: How a random drive is made: from the wrench's realisation planned exactly on the model, from the drive's
+#: spectral matrix (``H^+ S H^+H``), or the first where the target reaches down to the suspension modes.
+DRIVE_METHODS = ("auto", "planned", "spectral")
+#: ``auto`` plans the drive where the target's first line is below this many times the highest suspension mode.
+PLANNED_BELOW = 3.0
+#: A planned drive's rest-to-rest correction works in pieces of this many periods of the target's first line
+#: (its wrench lies below a quarter of that line): the platform does not drift over a long play.
+WASHOUT_LINES = 4.0
 #: Regularisation of the correction's matrices, relative to each line's largest ASD (axes with no target).
 REGULARISATION = 1e-9
 
@@ -77,6 +88,7 @@ class RandomSettings:
     coherence_tolerance: float = 0.05            #: every coherence within this of the target's
     gain: float = 1.0                            #: of the correction's power
     seed: int = 0                                #: the first play's phases (each play its own after)
+    drive: str = "auto"                          #: "planned", "spectral", or "auto" (planned near the modes)
 
     def check(self) -> None:
         for name in ("play_duration", "crest", "warning_db", "abort_db", "peak_abort", "tolerance_db",
@@ -96,6 +108,8 @@ class RandomSettings:
             raise RequestError("levels_db", f"must be negative levels below full, got {self.levels_db!r}")
         if not (isinstance(self.full_level_plays, int) and self.full_level_plays >= 1):
             raise RequestError("full_level_plays", f"must be a whole number >= 1, got {self.full_level_plays!r}")
+        if self.drive not in DRIVE_METHODS:
+            raise RequestError("drive", f"must be one of {', '.join(DRIVE_METHODS)}, got {self.drive!r}")
         if not 0 < self.gain <= 1:
             raise RequestError("gain", f"must lie in (0, 1], got {self.gain!r}")
         if 2 * self.ramp >= self.play_duration:
@@ -215,11 +229,19 @@ class RandomControl:
         ``response_at(f) -> (f, 6, 6)``, drive to measured wrench (the loop's step response).
     model : Simulator
         The machine whose limits the target is checked against (the calibrated one where trusted).
+    plan_rig : VirtualRig, optional
+        The rig a planned drive is planned on (the calibrated one where trusted); without it the drive is
+        made from its spectral matrix.
     """
 
-    def __init__(self, loop, target: SpectralTarget, settings: RandomSettings, response_at, model):
+    def __init__(self, loop, target: SpectralTarget, settings: RandomSettings, response_at, model, plan_rig=None):
         settings.check()
-        self.loop, self.target, self.settings, self.model = loop, target, settings, model
+        self.loop, self.target, self.settings, self.model, self.plan_rig = loop, target, settings, model, plan_rig
+        if settings.drive == "planned" and plan_rig is None:
+            raise RequestError("drive", "a planned drive needs a rig to plan on")
+        highest = float(np.max(normal_modes(model).frequencies_hz))
+        self.planned = plan_rig is not None and (settings.drive == "planned" or (
+            settings.drive == "auto" and target.band[0] < PLANNED_BELOW * highest))
         self.fs = float(loop.settings.sample_rate)
         self.resolution = target.resolution
         self.frame = frame_lines(self.fs, self.resolution)
@@ -236,9 +258,10 @@ class RandomControl:
         self.Hp = np.linalg.pinv(self.H, rcond=1e-6)
 
     def drive_matrix(self) -> np.ndarray:
-        """The first drive's matrix at full level on the target's lines."""
+        """The first drive's matrix at full level on the target's lines: the drive's (spectral) or the
+        reference wrench's that the drive is planned for (planned)."""
         check_random_limits(self.model, self.target.frequencies, self.target.cpsd, crest=self.settings.crest)
-        return drive_cpsd(self.H, self.target.cpsd)
+        return self.target.cpsd.copy() if self.planned else drive_cpsd(self.H, self.target.cpsd)
 
     def schedule(self) -> list[tuple[str, float]]:
         s = self.settings
@@ -298,9 +321,12 @@ class RandomControl:
         e = np.nan_to_num(play.comparison.db_error)
         err = np.sqrt(np.mean(e[:, play.comparison.active] ** 2, axis=1))
         sigma = noise_rms_db(play.comparison.dof)
-        b = s.gain * err ** 2 / (err ** 2 + sigma ** 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b = s.gain * np.clip(1.0 - sigma ** 2 / err ** 2, 0.0, 1.0)           # the excess over the noise
         w, v = np.linalg.eigh(0.5 * (M + np.conj(np.swapaxes(M, 1, 2))))
         Mb = (v * (np.clip(w, 1e-12, None) ** b[:, None])[:, None, :]) @ np.conj(np.swapaxes(v, 1, 2))
+        if self.planned:                    # the reference wrench's matrix, corrected where the wrench is
+            return Mb @ Sd @ np.conj(np.swapaxes(Mb, 1, 2))
         T = self.Hp @ Mb @ self.H
         return T @ Sd @ np.conj(np.swapaxes(T, 1, 2))
 
@@ -311,6 +337,13 @@ class RandomControl:
         full[self.inside] = Sd * 10 ** (level_db / 10)
         drive = synthesize(full, sample_rate=self.fs, resolution=self.resolution, duration=s.play_duration,
                            seed=s.seed + index, crest=s.crest, ramp=s.ramp)
+        if self.planned:                    # the drive whose wrench, on the model, is this realisation
+            from ..disturbance.targets import SampledTarget
+            from .steps import plan_for
+            time, planned = plan_for(self.plan_rig, SampledTarget(drive.time, drive.drive), sample_rate=self.fs,
+                                     duration=float(drive.time[-1]), ramp=s.ramp,
+                                     washout=WASHOUT_LINES / self.target.band[0])
+            drive = dataclasses.replace(drive, time=time, drive=planned)
         check_drive_limits(self.loop.model, drive.time, drive.drive)
         self.loop.observer.playing(index, kind, drive.time, drive.drive)
         self.loop.progress(f"play {index} ({kind}): {s.play_duration:g} s, {int(np.sum(drive.clipped))} samples "

@@ -32,13 +32,17 @@ def _series_errors(c) -> dict:
             "trac_min": float(np.nanmin(c.trac)), "trac_per_channel": c.trac.tolist()}
 
 
-def plan_for(rig, target, *, sample_rate: float, duration: float, ramp: float) -> tuple[np.ndarray, np.ndarray]:
+def plan_for(rig, target, *, sample_rate: float, duration: float, ramp: float, washout: float | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
     """``(time, drive)``: the exact plan on ``rig``'s machine for the wrench that its chain shows as ``target``,
-    the drive path's hold and delay compensated; amplifier commands for a machine with ``[actuators]``."""
+    the drive path's hold and delay compensated; amplifier commands for a machine with ``[actuators]``.
+    ``washout`` [s]: the plan's rest-to-rest correction in pieces this long (:func:`~microvib.planning.plan_exact`),
+    for a long record whose platform would otherwise drift."""
     from ..planning import PlanRequest
     time = PlanRequest(sample_rate, duration, ramp).time_grid()
     true_target = through_inverse(target, time, lambda f: rig.measuring_response(f, sample_rate))
-    plan = plan_exact(rig.machine, true_target, sample_rate=sample_rate, duration=duration, ramp=ramp)
+    plan = plan_exact(rig.machine, true_target, sample_rate=sample_rate, duration=duration, ramp=ramp,
+                      washout=washout)
     if rig.machine.actuators is not None:     # the commands that give the planned forces, the path
         commands, _, _ = commands_for_plan(rig.machine, plan.trajectory)         # compensated on them
         return plan.time, rig.path.compensate(commands, sample_rate)

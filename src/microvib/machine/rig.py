@@ -58,7 +58,7 @@ from threadpoolctl import threadpool_limits
 
 from ..mechanics import compiled
 from .drive_path import DEFAULT_PATH, DrivePath
-from ..errors import MicrovibError, ModelError
+from ..errors import ModelError
 from .measurement import MeasurementChain
 from ..mechanics.model import KeepsDerived, Simulator
 from .plate import ForcePlate
@@ -347,13 +347,30 @@ class VirtualRig(KeepsDerived):
 
     def stream(self, blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> Iterator[np.ndarray]:
         """Each block's measured wrench (k, 6) as it is played (a streaming :class:`Player`: the caller may
-        change the blocks it gives from what it measured, as a controller's abort does)."""
+        change the blocks it gives from what it measured, as a controller's abort does). Where the linear
+        machine leaves its range (``fidelity="auto"``) the nonlinear one plays the blocks from the start again
+        and goes on."""
+        import dataclasses
+        import itertools
+        given = []                      # the blocks taken so far, for the nonlinear machine to play again
+
+        def recorded(pieces):
+            for piece in pieces:
+                given.append(piece)
+                yield piece
+        live = iter(blocks)
+        yielded = 0
         try:
-            for piece in self.run_blocks(blocks):
+            for piece in self.run_blocks(recorded(live)):
+                yielded += 1
                 yield piece.measured
-        except TooLargeForLinear as exc:
-            raise MicrovibError(f"the motion left the linear machine's range while streaming ({exc}); play with "
-                                "fidelity='nonlinear'") from None
+        except TooLargeForLinear:
+            # with fidelity="auto", as a whole play does: the nonlinear machine from the start, its blocks after
+            # those already measured (those stay the linear machine's, within its error limit of each other)
+            nonlinear = dataclasses.replace(self, fidelity="nonlinear")
+            for k, piece in enumerate(nonlinear.run_blocks(itertools.chain(list(given), live))):
+                if k >= yielded:
+                    yield piece.measured
 
     def run(self, time: np.ndarray, drive: np.ndarray) -> RigRun:
         """The whole play of one drive in memory (:meth:`run_blocks` for long ones)."""
