@@ -38,7 +38,8 @@ _PUBLIC = {
     "plan_exact": "planning", "DrivePath": "machine.drive_path", "VirtualRig": "machine.rig",
     "RigPlayer": "machine.rig", "ClosedLoop": "loop.closed_loop", "LoopSettings": "loop.closed_loop",
     "calibrate": "loop.calibration", "estimate_frf": "loop.identification", "run_campaign": "campaign",
-    "default_target": "files",
+    "default_target": "files", "SpectralTarget": "disturbance.spectral_target",
+    "RandomSettings": "loop.random_control",
 }
 
 __all__ = ["InputFileError", "LimitError", "MicrovibError", "ModelError", *_PUBLIC]

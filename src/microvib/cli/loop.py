@@ -384,7 +384,7 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
              resolution: float = typer.Option(1.0, "--resolution", help="Random target: the line spacing of a "
                                               "breakpoint table's target, and of its control [Hz]."),
              play_duration: float = typer.Option(30.0, "--play-duration", help="Random target: each play's length, "
-                                                 "ramps included [s]; longer plays average more."),
+                                                 "ramps included [s]."),
              crest: float = typer.Option(3.0, "--crest", help="Random target: the drive's peaks clipped at this many "
                                          "sigma."),
              levels: str = typer.Option("-12,-6,-3", "--levels", help="Random target: the levels before full level "
@@ -394,7 +394,11 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
              abort_db: float = typer.Option(6.0, "--abort-db", help="Random target: a line or block this far from "
                                             "the target aborts the play [dB]."),
              warning_db: float = typer.Option(3.0, "--warning-db", help="Random target: a line or block this far "
-                                              "is reported [dB].")):
+                                              "is reported [dB]."),
+             random_drive: str = typer.Option("auto", "--random-drive", metavar="[auto|planned|spectral]",
+                                              help="Random target: the drive planned on the model for a wrench's "
+                                                   "realisation (through the modes), or synthesised from its own "
+                                                   "matrix; auto plans below 3x the highest mode.")):
     """The whole loop: excite, play, identify, calibrate, plan exactly on the calibrated model, play, iterate.
 
     The calibration fits the drive path (hold, delay) and the mechanics to the
@@ -470,11 +474,13 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     except ValueError:
         raise RequestError("levels", f"must be numbers [dB] separated by commas, got {levels!r}") from None
     random = RandomSettings(play_duration=play_duration, crest=crest, levels_db=level_list,
-                            full_level_plays=full_level_plays, abort_db=abort_db, warning_db=warning_db)
+                            full_level_plays=full_level_plays, abort_db=abort_db, warning_db=warning_db,
+                            drive=random_drive)
     try:
         random.check()
     except RequestError as exc:
-        raise RequestError({"levels_db": "levels"}.get(exc.parameter, exc.parameter), exc.message) from None
+        raise RequestError({"levels_db": "levels", "drive": "random_drive"}.get(exc.parameter, exc.parameter),
+                           exc.message) from None
     folder = CampaignFolder(out)            # refuses a folder that holds anything but this campaign's leftovers
     design = load_model(config)
     chain = None

@@ -134,6 +134,16 @@ class FrequencyResponse:
                 "blocks": np.array(self.blocks), "resolution_hz": np.array(self.resolution_hz)}
 
 
+#: Half-overlapped Hann blocks count as about this many times fewer independent ones.
+BLOCK_OVERLAP_FACTOR = 1.1
+
+
+def blocks_needed(drives: int) -> int:
+    """The fewest half-overlapped blocks that identify ``drives`` drives: ``ceil(1.1 (q + 1))``, so that the
+    error estimate keeps ``n_d / 1.1 - q`` degrees of freedom, at least one."""
+    return int(np.ceil(BLOCK_OVERLAP_FACTOR * (drives + 1)))
+
+
 def estimate_frf(time, drive, measured, *, resolution: float, window: tuple[float, float] | None = None
                  ) -> FrequencyResponse:
     """H1 estimate of the response from ``drive`` (n, 6) to ``measured`` (n, k) over ``window`` [s].
@@ -155,7 +165,7 @@ def estimate_frf(time, drive, measured, *, resolution: float, window: tuple[floa
                                          f"{time.size} at {fs:g} Hz")
     step = n // 2
     starts = range(0, time.size - n + 1, step)
-    needed = int(np.ceil(1.1 * (u.shape[1] + 1)))
+    needed = blocks_needed(u.shape[1])
     if len(starts) < needed:
         # H1 of q drives inverts their q x q spectral matrix, of rank at most the blocks averaged; its error
         # counts n_d / 1.1 - q degrees of freedom (below), at least one
@@ -183,7 +193,7 @@ def estimate_frf(time, drive, measured, *, resolution: float, window: tuple[floa
         # half-overlapped Hann blocks count as about n_d / 1.1 independent ones
         inverse_diag = np.full((f.size, u.shape[1]), np.nan)
         inverse_diag[ok] = np.real(np.diagonal(np.linalg.inv(Guu[ok]), axis1=1, axis2=2))
-        independent = max(blocks / 1.1 - u.shape[1], 1.0)
+        independent = max(blocks / BLOCK_OVERLAP_FACTOR - u.shape[1], 1.0)
         standard_error = np.sqrt(np.maximum((1 - coherence) * Gyy, 0.0)[:, :, None] * inverse_diag[:, None, :]
                                  / independent)
         relative = standard_error.max(axis=2) / np.abs(H).max(axis=2)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .calibration import Calibration
-from .identification import FrequencyResponse
+from .identification import FrequencyResponse, blocks_needed
 
 
 def interactive_progress():
@@ -78,7 +78,7 @@ class LoopSettings:
                                                       f"{self.excitation_duration!r}")
         steady = self.excitation_duration - 2 * self.excitation_ramp
         blocks = int(np.floor((steady * self.resolution - 1.0) * 2.0)) + 1   # half-overlapped blocks of 1/resolution
-        needed = int(np.ceil(1.1 * 7))        # the identification's six drives (estimate_frf)
+        needed = blocks_needed(6)             # the identification's six drives (estimate_frf)
         if blocks < needed:
             raise RequestError("excitation_duration", f"{self.excitation_duration:g} s gives about {max(blocks, 0)} "
                                                       f"blocks of 1/resolution = {1 / self.resolution:.3g} s between "

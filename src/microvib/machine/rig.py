@@ -352,16 +352,9 @@ class VirtualRig(KeepsDerived):
         and goes on."""
         import dataclasses
         import itertools
-        given = []                      # the blocks taken so far, for the nonlinear machine to play again
-
-        def recorded(pieces):
-            for piece in pieces:
-                given.append(piece)
-                yield piece
-        live = iter(blocks)
-        yielded = 0
+        given, live, yielded = [], iter(blocks), 0       # the blocks taken so far, for the nonlinear machine
         try:
-            for piece in self.run_blocks(recorded(live)):
+            for piece in self.run_blocks(given.append(b) or b for b in live):
                 yielded += 1
                 yield piece.measured
         except TooLargeForLinear:

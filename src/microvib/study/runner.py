@@ -94,52 +94,41 @@ def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=
     budgets = [parse_budget(b) for b in budgets]
     began = _time.perf_counter()
     parts = {"prepare_s": 0.0, "cluster_start_s": 0.0, "machines_s": 0.0, "report_s": 0.0}
-    with _Cluster(scheduler, workers) as cluster:
-        design = load_model(config)
-        tgt = read_target(target, design.simulator.mount_point)
-        from ..disturbance.targets import ToneTable
-        target_kind = "tones" if isinstance(tgt, ToneTable) else "series"
-        if evaluate_as == "envelope" and target is None:
-            tgt = None                                  # the envelope alone unless a target is asked for
-        from ..loop.results import LoopSettings
-        settings = settings or LoopSettings()
-        if evaluate_as == "campaign":
-            settings.check()
-        machines = (drawn_machines(design, tolerances, samples) if tolerances is not None
-                    else swept_machines(design, sweeps))
-        key_columns = list(machines[0].key)
-        drawn_columns = list(machines[0].drawn)
-        figures = figure_names(evaluate_as, target_kind)
-        for name, _, _ in budgets:
-            if name not in figures:
-                raise RequestError("budget", f"{name!r} is not a figure of this study; its figures are "
-                                             f"{', '.join(figures)}")
-        columns = ["machine", *key_columns, *drawn_columns, *figures, "error"]
+    design = load_model(config)
+    tgt = read_target(target, design.simulator.mount_point)
+    from ..disturbance.spectral_target import SpectralTarget
+    from ..disturbance.targets import ToneTable
+    if isinstance(tgt, SpectralTarget):
+        raise RequestError("target", "a study evaluates tone tables, time series and wheels; a random target "
+                                     "is run by campaign")
+    target_kind = "tones" if isinstance(tgt, ToneTable) else "series"
+    if evaluate_as == "envelope" and target is None:
+        tgt = None                                  # the envelope alone unless a target is asked for
+    from ..loop.results import LoopSettings
+    settings = settings or LoopSettings()
+    if evaluate_as == "campaign":
+        settings.check()
+    machines = (drawn_machines(design, tolerances, samples) if tolerances is not None
+                else swept_machines(design, sweeps))
+    key_columns = list(machines[0].key)
+    drawn_columns = list(machines[0].drawn)
+    figures = figure_names(evaluate_as, target_kind)
+    for name, _, _ in budgets:
+        if name not in figures:
+            raise RequestError("budget", f"{name!r} is not a figure of this study; its figures are "
+                                         f"{', '.join(figures)}")
+    columns = ["machine", *key_columns, *drawn_columns, *figures, "error"]
 
-        folder = StudyFolder(Path(out))
-        identity = {"design_sha256": design.sha256,
-                    "tolerances_sha256": None if tolerances is None else _file_sha(tolerances),
-                    "sweep": [dataclasses.asdict(s) for s in sweeps], "target_sha256": target_sha256(target),
-                    "evaluate": evaluate_as, "columns": columns,
-                    "plan": {"sample_rate": sample_rate, "duration": duration, "ramp": ramp},
-                    "settings": json.loads(json.dumps(dataclasses.asdict(settings), default=list))
-                    if evaluate_as == "campaign" else None,
-                    "envelope": {"band": list(band), "points": points} if evaluate_as == "envelope" else None}
-        folder.start(identity, design.source)
-        return _run_in(cluster, folder, identity, design, machines, columns, key_columns, drawn_columns, figures,
-                       budgets, began, parts, progress, scheduler, workers,
-                       (config, tgt, target, evaluate_as, tolerances, settings, band, points, sample_rate, duration,
-                        ramp))
-
-
-def _run_in(cluster, folder, identity, design, machines, columns, key_columns, drawn_columns, figures, budgets,
-            began, parts, progress, scheduler, workers, plan):
-    """:func:`run` from its folder on: the shared context prepared, the machines evaluated (here, or on
-    ``cluster``), the table and report written."""
-    import pandas as pd
-
-    from .summary import write_report
-    config, tgt, target, evaluate_as, tolerances, settings, band, points, sample_rate, duration, ramp = plan
+    folder = StudyFolder(Path(out))
+    identity = {"design_sha256": design.sha256,
+                "tolerances_sha256": None if tolerances is None else _file_sha(tolerances),
+                "sweep": [dataclasses.asdict(s) for s in sweeps], "target_sha256": target_sha256(target),
+                "evaluate": evaluate_as, "columns": columns,
+                "plan": {"sample_rate": sample_rate, "duration": duration, "ramp": ramp},
+                "settings": json.loads(json.dumps(dataclasses.asdict(settings), default=list))
+                if evaluate_as == "campaign" else None,
+                "envelope": {"band": list(band), "points": points} if evaluate_as == "envelope" else None}
+    folder.start(identity, design.source)
     context = _context(folder, design, config, tgt, target, evaluate_as, tolerances, settings, band, points,
                        sample_rate, duration, ramp)
     done = folder.rows(columns)
@@ -168,11 +157,15 @@ def _run_in(cluster, folder, identity, design, machines, columns, key_columns, d
                 for machine in pending:
                     finished(machine, evaluate(machine, context))
             else:
-                parts["cluster_start_s"] = cluster.evaluate(pending, context, finished)
+                with _Cluster(scheduler, workers) as cluster:    # started here, in this thread, as it is used
+                    parts["cluster_start_s"] = cluster.evaluate(pending, context, finished)
     wall = _time.perf_counter() - started
     parts["machines_s"] = wall - parts["cluster_start_s"]
     rows = [done[m.index] for m in machines]
     folder.write_rows(columns, rows)
+    import pandas as pd
+
+    from .summary import write_report
     table = pd.read_csv(folder.path / RESULTS)
     write_report(folder.path / "report.html", table, {**identity, "design": design.source}, key_columns,
                  drawn_columns, figures, budgets)
