@@ -19,7 +19,7 @@ averaging alone then has a known distribution: :func:`chi2_band_db` gives its tw
 them is what the averaging allows, not the control's.
 
 **Figures of merit** (:func:`compare_spectra`), those of the field's controllers, so results compare: per
-channel the RMS dB error over the lines, the largest |dB| error and the fractions of lines within +-1.5 and
+channel the RMS dB error over the lines, the largest absolute dB error and the fractions of lines within +-1.5 and
 +-3 dB; the trace (sum of the ASDs) error; and the coherence and the phase between axes against the target.
 A coherence estimate scatters too: :func:`coherence_sigma` (Bendat and Piersol) says by how much, and
 :func:`coherence_band` how far the largest of many lines strays by averaging alone; the summary gives both
