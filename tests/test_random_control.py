@@ -364,3 +364,40 @@ def test_a_random_target_on_machines_with_another_drive_path_or_a_mount_at_the_f
     low, high = chi2_band_db(e["dof"], 0.99 ** (1 / (6 * target.frequencies.size)))
     assert e["max_abs_db"] <= max(1.5, -low, high), e
     assert e["coherence_beyond_band"] <= 0, e
+
+
+def test_a_wheels_speed_averaged_spectrum_holds_the_power_its_tones_have_over_the_speeds(tmp_path):
+    """The analytic spectral matrix of a wheel whose speed is uniform over 1000-3000 rpm against the tones its
+    own wrench() gives at 801 speeds across that range: the same power on every axis; a radial harmonic turning
+    with the wheel makes Fx and Fy fully coherent, Fx leading by 90 deg; the command writes it for campaign."""
+    import dataclasses
+    from importlib import resources
+
+    from typer.testing import CliRunner
+
+    from microvib.cli import app
+    from microvib.disturbance.wheel import RPM, SpeedProfile, wheel_tone_table
+    from microvib.disturbance.wheel_psd import speed_averaged_cpsd
+    from microvib.files.spectral_target_file import read_spectral_target
+    from microvib.files.wheel_file import load_wheel
+    path = resources.files("microvib.data").joinpath("ithaco_e_wheel.toml")
+    wheel = load_wheel(path, (0.0, 0.0, 0.0))
+    low, high = 1000 * RPM, 3000 * RPM
+    f = np.arange(1.0, 2000.0, 0.05)
+    S = speed_averaged_cpsd(wheel, (low, high), f, floor=False)
+    power = np.real(np.einsum("fii->i", S)) * 0.05
+    tones = np.zeros(6)
+    speeds = np.linspace(low, high, 801)
+    for speed in speeds:
+        t = wheel_tone_table(dataclasses.replace(wheel, speed=SpeedProfile(speed, speed, 0.0)))
+        tones += np.sum(t.amplitudes ** 2 / 2, axis=0) / speeds.size
+    assert np.allclose(power, tones, rtol=0.01, atol=1e-12 * tones.max())
+    on = np.real(S[:, 0, 0]) > 1e-6 * np.real(S[:, 0, 0]).max()
+    g2 = np.abs(S[on, 0, 1]) ** 2 / (np.real(S[on, 0, 0]) * np.real(S[on, 1, 1]))
+    assert np.allclose(g2, 1.0, atol=1e-9)
+    assert np.allclose(np.degrees(np.angle(S[on, 0, 1])), 90.0, atol=1e-6)
+    out = tmp_path / "wheel.npz"
+    r = CliRunner().invoke(app, ["wheel", "psd", str(path), "--speeds", "1000", "3000", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    target = read_spectral_target(out)
+    assert target.resolution == 1.0 and np.all(target.rms[[0, 1, 3, 4]] > 0)

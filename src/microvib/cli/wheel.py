@@ -204,3 +204,48 @@ def check(record_file: Path = typer.Argument(..., dir_okay=False, help="A consta
     worst = max(rows, key=lambda r: abs(r[5]))
     typer.echo(f"largest |error| {abs(worst[5]):.3g} % ({worst[0]:.4g} Hz {names[worst[1]]}, where the record's own "
                f"sigma is {100 * worst[3] / worst[2]:.2g} %) over {len(rows)} tone-axes")
+
+
+@wheel_app.command("psd", short_help="A wheel's speed-averaged spectrum as a random target (.npz).")
+@user_errors
+def psd(wheel: Path = typer.Argument(..., dir_okay=False, help="The wheel file (TOML)."),
+        out: Path = typer.Option(..., "--out", dir_okay=False, help="The random target to write (.npz of f, cpsd)."),
+        speeds: tuple[float, float] = typer.Option(..., "--speeds", metavar="LO HI",
+                                                   help="The speed range, uniformly distributed [rpm]."),
+        resolution: float = typer.Option(1.0, "--resolution", help="The lines' spacing [Hz]."),
+        band: tuple[float, float] = typer.Option((1.0, 1000.0), "--band", metavar="LO HI", help="[Hz]"),
+        no_floor: bool = typer.Option(False, "--no-floor", help="The harmonics alone, without the broadband "
+                                                                "floor."),
+        config: Optional[Path] = typer.Option(None, "--config", dir_okay=False,
+                                              help="The model whose mount point the moments are taken about.")):
+    """The base wrench's spectral matrix of a wheel whose speed is uniformly distributed between two speeds:
+    each harmonic's power spread over the band it sweeps, the channels of one harmonic coherent, its modes'
+    amplification included, and the broadband floor averaged over the speeds; written as the .npz that
+    `campaign --target` and `envelope --target` read.
+
+    Example:
+
+    \b
+      microvib wheel psd src/microvib/data/ithaco_e_wheel.toml --speeds 1000 3000 --out wheel_psd.npz
+    """
+    import numpy as np
+
+    from ..disturbance.wheel_psd import wheel_spectral_target
+    from ..files import check_outputs
+    from ..files.model_file import load_model
+    from ..files.spectral_target_file import write_spectral_target
+    from ..files.wheel_file import load_wheel
+
+    if out.suffix.lower() != ".npz":
+        raise MicrovibError(f"--out must end in .npz (a random target's matrix), got {out}")
+    check_outputs({"WHEEL": wheel, "--config": config}, {"--out": out})
+    model = load_model(config).simulator
+    w = load_wheel(wheel, model.mount_point)
+    target = wheel_spectral_target(w, speeds, resolution=resolution, band=band, floor=not no_floor)
+    write_spectral_target(out, target)
+    rms = target.rms
+    typer.echo(f"{target.frequencies.size} lines {target.band[0]:g}-{target.band[1]:g} Hz; RMS "
+               + ", ".join(f"{c} {v:.3g}" for c, v in zip(("Fx", "Fy", "Fz", "Mx", "My", "Mz"), rms))
+               + f"; wrote {out}")
+    if not np.any(rms > 0):
+        typer.echo("the wheel has no content in the band at these speeds", err=True)

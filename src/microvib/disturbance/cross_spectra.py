@@ -273,10 +273,10 @@ class SpectralComparison:
 
     @property
     def coherence_error(self) -> np.ndarray:
-        """Measured minus target coherence (m, 6, 6), between the active axes (0 elsewhere)."""
-        active = self.active
+        """Measured minus target coherence (m, 6, 6), at the lines where the target has both axes (0 elsewhere)."""
+        t = np.real(np.diagonal(self.target, axis1=1, axis2=2)) > 0
         e = coherence_of(self.measured) - coherence_of(self.target)
-        return np.where(active[:, None] & active[None, :], e, 0.0)
+        return np.where(t[:, :, None] & t[:, None, :], e, 0.0)
 
     @property
     def phase_error_deg(self) -> np.ndarray:

@@ -159,6 +159,14 @@ class _Monitor:
         self.welch = RunningWelch(6, control.fs, resolution=control.resolution, window=s.window, overlap=s.overlap)
         self.warnings = []
         self.seconds = 0.0
+        # a block's in-band power scatters as chi-square with 2 B T degrees of freedom, B the target's effective
+        # bandwidth (sum S)^2 / sum S^2 df: a sparse target's blocks scatter far more than a broad one's
+        asd = np.real(np.einsum("fii->fi", self.target))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bandwidth = np.nan_to_num(asd.sum(axis=0) ** 2 / (asd ** 2).sum(axis=0)) * control.resolution
+        blocks = max(1, int(s.play_duration * control.resolution * 2))
+        self.block_dof = np.maximum(2 * bandwidth * 0.5 / control.resolution, 2.0)
+        self.block_band = np.array([chi2_band_db(v, 1 - LINE_ABORT_FALSE_RATE / blocks) for v in self.block_dof])
         lines = int(np.count_nonzero(control.inside)) * int(np.count_nonzero(self.active))
         self.per_line = 1 - LINE_ABORT_FALSE_RATE / max(lines, 1)
 
@@ -188,11 +196,13 @@ class _Monitor:
         power = 2 * np.sum(np.abs(spectrum[band]) ** 2, axis=0) / part.shape[0] ** 2
         with np.errstate(divide="ignore"):
             level = 10 * np.log10(np.maximum(power, 1e-300) / np.where(self.active, self.rms ** 2, 1.0))
-        worst = int(np.argmax(np.where(self.active, np.abs(level), -1)))
-        if abs(level[worst]) > s.abort_db:
+        beyond = np.maximum(level - self.block_band[:, 1], self.block_band[:, 0] - level)    # past the scatter
+        worst = int(np.argmax(np.where(self.active, beyond, -np.inf)))
+        if beyond[worst] > s.abort_db:
             return (f"RMS abort: {CHANNELS[worst]}'s in-band RMS over the block at {t[0]:.2f}-{t[-1]:.2f} s is "
-                    f"{level[worst]:+.1f} dB from its target (abort at +-{s.abort_db:g} dB)")
-        if abs(level[worst]) > s.warning_db:
+                    f"{level[worst]:+.1f} dB from its target (abort at +-{s.abort_db:g} dB beyond a block's own "
+                    f"scatter, {self.block_band[worst, 0]:+.1f}/{self.block_band[worst, 1]:+.1f} dB)")
+        if beyond[worst] > s.warning_db:
             self.warnings.append(f"{CHANNELS[worst]}'s in-band RMS {level[worst]:+.1f} dB at {t[0]:.2f} s")
         if self.watch_lines and self.welch.segments and self.welch.estimate().dof >= LINE_ABORT_DOF:
             return self._lines()

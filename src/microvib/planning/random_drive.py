@@ -106,6 +106,7 @@ def synthesize(drive_matrix, *, sample_rate: float, resolution: float, duration:
         out[k * hop:k * hop + n_frame] += window[:, None] * np.fft.irfft(X, n=n_frame, axis=0)
     drive = out[hop:hop + n]                                          # where two frames overlap from the start
     rms = np.sqrt(np.real(np.einsum("fii->i", S[1:-1])) * resolution)
+    drive[:, rms == 0] = 0.0                                          # a channel without content: its rounding
     limit = crest * rms
     clipped = np.count_nonzero(np.abs(drive) > limit, axis=0)
     drive = np.clip(drive, -limit, limit)
