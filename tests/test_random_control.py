@@ -401,3 +401,56 @@ def test_a_wheels_speed_averaged_spectrum_holds_the_power_its_tones_have_over_th
     assert r.exit_code == 0, r.output
     target = read_spectral_target(out)
     assert target.resolution == 1.0 and np.all(target.rms[[0, 1, 3, 4]] > 0)
+
+
+def test_random_control_in_the_engine_a_player_of_whole_records_watched_after_its_play():
+    """MuJoCo plays the machine (its own integrator, the drive read by spline, noise on the wrench): a player
+    without a stream, watched block by block after each play; the small-motion response of the machine
+    brings every play to the averaging's floor."""
+    pytest.importorskip("mujoco")
+    from test_loop import _drawn
+
+    from microvib.loop.random_control import RandomControl, RandomSettings
+    from microvib.loop.results import Observer
+    from microvib.machine.engine import EnginePlayer
+    from microvib.mechanics.small_motion import drive_response
+    rig, _ = _drawn(41)
+    fs = 10_000.0
+    target = _plateau(resolution=4.0, axes=(0, 1, 2, 5))
+    target = SpectralTarget(target.frequencies, 0.05 * target.cpsd)
+    player = EnginePlayer(rig.machine, noise_density=1e-5, delay=0.0, seed=1)
+    assert not hasattr(player, "stream")
+    loop = types.SimpleNamespace(settings=types.SimpleNamespace(sample_rate=fs), player=player,
+                                 progress=lambda m: None, observer=Observer(), model=rig.machine)
+    control = RandomControl(loop, target, RandomSettings(play_duration=4.0, levels_db=(-6.0,), full_level_plays=2,
+                                                         ramp=0.25), lambda f: drive_response(rig.machine, f),
+                            rig.machine)
+    plays = []
+    control.run(plays)
+    assert [p.aborted for p in plays] == [None, None]
+    assert all(p.errors["rms_db"] <= 1.25 * p.errors["noise_rms_db"] for p in plays), [p.errors for p in plays]
+
+
+def test_ctrl_c_during_a_play_ramps_the_drive_down_keeps_what_was_measured_and_is_raised(example_rig, monkeypatch):
+    from microvib.loop import random_control
+    from microvib.loop.random_control import RandomSettings
+    from microvib.machine.rig import RigPlayer
+    kept = []
+    s = RandomSettings(play_duration=4.0, levels_db=(-6.0,), full_level_plays=1, ramp=0.25, shutdown=0.1)
+    control = _control(RigPlayer(example_rig), s)
+    control.loop.observer = types.SimpleNamespace(played=kept.append, playing=lambda *a: None)
+    block = random_control._Monitor.block
+
+    def interrupted(self, t, y):
+        if t[0] >= 2.0:
+            raise KeyboardInterrupt
+        return block(self, t, y)
+    monkeypatch.setattr(random_control._Monitor, "block", interrupted)
+    plays = []
+    with pytest.raises(KeyboardInterrupt):
+        control.run(plays)
+    assert kept == plays and len(plays) == 1 and plays[0].aborted.startswith("interrupted")
+    p = plays[0]
+    assert 2.0 < p.time[-1] <= 2.0 + 2 * 0.125 + s.shutdown + 1e-9
+    assert p.measured.shape == (p.time.size, 6) and np.all(np.isfinite(p.measured))
+    assert np.max(np.abs(p.drive[-3:])) < 1e-3 * np.max(np.abs(p.drive))

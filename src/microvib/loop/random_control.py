@@ -284,7 +284,10 @@ class RandomControl:
         for k, (kind, level) in enumerate(self.schedule(), start=1):
             play = self.play(Sd, level, index=k, kind=kind)
             plays.append(play)
-            self.loop.observer.played(play)
+            if play.time.size:
+                self.loop.observer.played(play)     # kept before anything else, an interrupt included
+            if self.interrupt is not None:
+                raise self.interrupt
             if play.aborted:
                 return f"play {k} ({kind}) aborted: {play.aborted}"
             e = play.errors
@@ -360,8 +363,8 @@ class RandomControl:
                            f"clipped at {s.crest:g} sigma")
         monitor = _Monitor(self, level_db, (drive.time[0] + s.ramp, drive.time[-1] - s.ramp))
         seconds = {"synthesis": _time.perf_counter() - started}
-        time, played, measured, aborted = _play_watched(self.loop.player, drive.time, drive.drive, monitor,
-                                                        block=self.frame.size - 1, shutdown=s.shutdown)
+        time, played, measured, aborted, self.interrupt = _play_watched(
+            self.loop.player, drive.time, drive.drive, monitor, block=self.frame.size - 1, shutdown=s.shutdown)
         seconds["play_and_watch"] = _time.perf_counter() - started - seconds["synthesis"]
         seconds["watch"] = monitor.seconds
         started = _time.perf_counter()
@@ -412,10 +415,13 @@ def _play_watched(player, time, drive, monitor: _Monitor, *, block: int, shutdow
     yielding each block's measurement), else whole and watched after. Returns what was played and measured,
     and why it was aborted (None when it was not)."""
     feed = _Feed(time, drive, block, shutdown, monitor.c.fs)
-    pieces, aborted, at = [], None, 0
+    pieces, aborted, at, interrupt = [], None, 0, None
     if hasattr(player, "stream"):
-        try:
-            for y in player.stream(iter(feed)):
+        stream = player.stream(iter(feed))
+
+        def measure():
+            nonlocal at, aborted
+            for y in stream:
                 y = np.asarray(y, dtype=float)
                 if y.ndim != 2 or y.shape[1] != 6 or y.shape[0] > time.size - at or not np.all(np.isfinite(y)):
                     raise MicrovibError(f"the player's measurement of a block is {y.shape} or not finite, not "
@@ -426,13 +432,22 @@ def _play_watched(player, time, drive, monitor: _Monitor, *, block: int, shutdow
                 if aborted is None:
                     aborted = monitor.block(t, y)
                     feed.stop = aborted is not None
-        except KeyboardInterrupt:
-            aborted, feed.stop = "interrupted (Ctrl-C); the drive ramped down where the player still streamed", True
+        try:
+            measure()
         except (MicrovibError, LimitError, RuntimeError, ValueError) as exc:
             aborted = f"the player failed: {exc}"
+        except BaseException as exc:            # Ctrl-C, a signal: ramp down where the stream still runs
+            if not isinstance(exc, KeyboardInterrupt) and not hasattr(exc, "signum"):
+                raise
+            interrupt, feed.stop = exc, True
+            aborted = "interrupted; the drive ramped down"
+            try:
+                measure()
+            except Exception:                   # the stream was stopped by the interrupt itself
+                aborted = "interrupted while the player computed; its stream ended there"
         measured = np.concatenate(pieces) if pieces else np.zeros((0, 6))
         n = measured.shape[0]
-        return time[:n], feed.drive[:n], measured, aborted
+        return time[:n], feed.drive[:n], measured, aborted, interrupt
     measured = np.asarray(player.play(time, drive), dtype=float)
     if measured.shape != (time.size, 6) or not np.all(np.isfinite(measured)):
         raise MicrovibError(f"the player returned {measured.shape} (or values not finite), not ({time.size}, 6)")
@@ -441,5 +456,5 @@ def _play_watched(player, time, drive, monitor: _Monitor, *, block: int, shutdow
         if aborted:
             n = min(time.size, a + 2 * block)
             return time[:n], drive[:n], measured[:n], aborted + " (found after the play: this player plays whole " \
-                                                                "records)"
-    return time, drive, measured, None
+                                                                "records)", None
+    return time, drive, measured, None, None
