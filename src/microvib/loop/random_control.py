@@ -266,6 +266,7 @@ class RandomControl:
         self.target_frame[index] = target.cpsd
         self.H = np.asarray(response_at(self.frame[self.inside]))
         self.Hp = np.linalg.pinv(self.H, rcond=1e-6)
+        self.interrupt = None               # a Ctrl-C or signal caught in a play, raised once the play is kept
 
     def drive_matrix(self) -> np.ndarray:
         """The first drive's matrix at full level on the target's lines: the drive's (spectral) or the
@@ -282,7 +283,10 @@ class RandomControl:
         s = self.settings
         Sd = self.drive_matrix()
         for k, (kind, level) in enumerate(self.schedule(), start=1):
-            play = self.play(Sd, level, index=k, kind=kind)
+            try:
+                play = self.play(Sd, level, index=k, kind=kind)
+            except LimitError as exc:
+                return f"play {k}'s drive would exceed a limit ({exc}); stopped before playing it"
             plays.append(play)
             if play.time.size:
                 self.loop.observer.played(play)     # kept before anything else, an interrupt included
