@@ -173,13 +173,9 @@ def test_calibrate_finds_a_mount_resonance_and_fits_it(paper_model):
 @pytest.mark.slow
 def test_a_machine_far_outside_its_tolerances_is_not_credible_and_the_command_refuses_it(paper_model, tmp_path):
     """Stiffness +60 % and platform mass -30 % against priors of 10 % and 5 %: parameters end on their bound,
-    the calibration says it is not credible and why; `calibrate` writes nothing without --accept."""
+    the calibration says it is not credible and why (its verdict, which the command prints); `calibrate`
+    writes nothing without --accept."""
     built = paper_model.replace(stiffness=1.6 * paper_model.stiffness, platform_mass=0.7 * paper_model.platform_mass)
-    truth = dataclasses.replace(_planted(paper_model), machine=built)
-    frf, _ = _excited(truth)
-    cal = calibrate(dataclasses.replace(truth, machine=paper_model), frf, sample_rate=FS)
-    assert not cal.credible and cal.on_bound and any("bound" in r for r in cal.reasons)
-    assert "NOT credible" in cal.verdict()
     rig = tmp_path / "rig.toml"
     rig.write_text(model_file_text(built, "far off", {"anti_alias_hz": 2000.0, "noise_density": 3e-5,
                                                       "latency": 2e-4, "seed": 4}))
@@ -191,6 +187,7 @@ def test_a_machine_far_outside_its_tolerances_is_not_credible_and_the_command_re
     args = ["calibrate", "--drive", str(exc), "--measured", str(meas), "--measurement", str(rig), "--out", str(out)]
     r = runner.invoke(app, args)
     assert r.exit_code == 2 and "not credible" in r.output and not out.exists()
+    assert "NOT credible" in r.output and "ended on their bound" in r.output, r.output
     r = runner.invoke(app, args + ["--accept"])
     assert r.exit_code == 0 and out.is_file() and "on its bound" in r.output
 

@@ -75,50 +75,64 @@ def _table(rows) -> list[str]:
     return lines
 
 
+TARGETS = {"Table 4": "table4_tones.csv", "example tones": "example_tones.csv",
+           "run-up through the modes": "run_up_through_modes.toml"}
+
+
+def one_campaign(seed: int, label: str, work: Path) -> dict:
+    """One machine's campaign on one target, and the design's own plan played on the same machine: its row."""
+    data = resources.files("microvib.data")
+    design = load_model()
+    folder = work / f"{seed}_{label.replace(' ', '_')}"
+    folder.mkdir(parents=True)
+    seed, name, truth, player, chain = next(m for m in machines(design, data, folder) if m[0] == seed)
+    target = read_target(data / TARGETS[label], design.simulator.mount_point)
+    tones = label != "run-up through the modes"
+    started = time.perf_counter()
+    summary = run_campaign(folder / "campaign", design, player, target, chain_table=chain,
+                           settings=CampaignSettings(), progress=lambda m: None)
+    wall = time.perf_counter() - started
+    loop = ClosedLoop(model_rig(design, chain), player, target, CampaignSettings())
+    d_time, d_drive = loop.plan(loop.design_rig, summary["plays"][0]["duration_s"])
+    base = loop.play(d_time, d_drive, index=0, kind="design plan").errors
+    plays = summary["plays"]
+    if tones:
+        cells = " → ".join(f"{p['max_difference_pct']:.3g} % / {p['max_phase_error_deg']:.3g}°" for p in plays)
+        base_cell = f"{base['max_difference_pct']:.3g} % / {base['max_phase_error_deg']:.3g}°"
+    else:
+        cells = " → ".join(f"{p['rms_error_pct']:.3g} % / {p['trac_min']:.5f}" for p in plays)
+        base_cell = f"{base['rms_error_pct']:.3g} % / {base['trac_min']:.5f}"
+    cal = summary["calibration"]
+    fitted = {p["name"]: p["fitted"] for p in cal["parameters"]}
+    m = truth.machine
+    return {"seed": seed, "machine": name, "target": label, "design_plan": base, "plays": plays,
+            "design_cell": base_cell, "plays_cell": cells, "stopped": summary["stopped"],
+            "chi_square": cal["reduced_chi_square"], "path": cal["path"], "credible": cal["credible"],
+            "on_bound": cal["on_bound"], "suspect": cal["suspect"],
+            "wall_s": wall, "stiffness": [fitted["legs.stiffness"], m.stiffness],
+            "platform_mass": [fitted["platform.mass"], m.platform_mass],
+            "damping": [fitted["legs.damping"], m.damping]}
+
+
 if __name__ == "__main__":
+    import multiprocessing
     import os
+    from concurrent.futures import ProcessPoolExecutor
 
     out = Path(sys.argv[1] if len(sys.argv) > 1 else tempfile.mkdtemp(prefix="microvib-zoo-"))
     out.mkdir(parents=True, exist_ok=True)
     full = os.environ.get("MICROVIB_DOCS_ZOO") == "full"
-    data = resources.files("microvib.data")
-    design = load_model()
-    targets = {"Table 4": data / "table4_tones.csv", "example tones": data / "example_tones.csv",
-               "run-up through the modes": data / "run_up_through_modes.toml"}
-    if not full:
-        targets.pop("example tones")
-    rows = []
+    labels = [label for label in TARGETS if full or label != "example tones"]
+    seeds = [seed for seed in range(201, 207) if full or seed in (202, 203, 205, 206)]
     work = Path(tempfile.mkdtemp(prefix="microvib-zoo-"))
-    for seed, name, truth, player, chain in machines(design, data, work):
-        if not full and seed not in (202, 203, 205, 206):
-            continue
-        for label, path in targets.items():
-            target = read_target(path, design.simulator.mount_point)
-            tones = label != "run-up through the modes"
-            started = time.perf_counter()
-            summary = run_campaign(work / f"{seed}_{label.replace(' ', '_')}", design, player, target,
-                                   chain_table=chain, settings=CampaignSettings(), progress=lambda m: None)
-            wall = time.perf_counter() - started
-            loop = ClosedLoop(model_rig(design, chain), player, target, CampaignSettings())
-            d_time, d_drive = loop.plan(loop.design_rig, summary["plays"][0]["duration_s"])
-            base = loop.play(d_time, d_drive, index=0, kind="design plan").errors
-            plays = summary["plays"]
-            if tones:
-                cells = " → ".join(f"{p['max_difference_pct']:.3g} % / {p['max_phase_error_deg']:.3g}°" for p in plays)
-                base_cell = f"{base['max_difference_pct']:.3g} % / {base['max_phase_error_deg']:.3g}°"
-            else:
-                cells = " → ".join(f"{p['rms_error_pct']:.3g} % / {p['trac_min']:.5f}" for p in plays)
-                base_cell = f"{base['rms_error_pct']:.3g} % / {base['trac_min']:.5f}"
-            cal = summary["calibration"]
-            fitted = {p["name"]: p["fitted"] for p in cal["parameters"]}
-            m = truth.machine
-            rows.append({"seed": seed, "machine": name, "target": label, "design_plan": base, "plays": plays,
-                         "design_cell": base_cell, "plays_cell": cells, "stopped": summary["stopped"],
-                         "chi_square": cal["reduced_chi_square"], "path": cal["path"], "credible": cal["credible"],
-                         "on_bound": cal["on_bound"], "suspect": cal["suspect"],
-                         "wall_s": wall, "stiffness": [fitted["legs.stiffness"], m.stiffness],
-                         "platform_mass": [fitted["platform.mass"], m.platform_mass],
-                         "damping": [fitted["legs.damping"], m.damping]})
+    # the campaigns are independent: one process each, as many at once as there are cores ("spawn": the
+    # compiled kernels' threads do not survive a fork)
+    with ProcessPoolExecutor(max_workers=os.cpu_count() or 1,
+                             mp_context=multiprocessing.get_context("spawn")) as pool:
+        jobs = [pool.submit(one_campaign, seed, label, work) for seed in seeds for label in labels]
+        rows = []
+        for job in jobs:
+            rows.append(job.result())
             print(_table(rows)[-1], flush=True)
     lines = _table(rows)
     lines += ["", "Each cell of plays is a play's largest amplitude error and phase error (tones), or its worst "
@@ -126,7 +140,7 @@ if __name__ == "__main__":
               "played on the same machine, for comparison (the loop may play it too when it predicts it does "
               "better). Machines drawn from the example tolerances with seeds 201-206, none used in "
               "development. A campaign's seconds are its wall time where the docs build runs it, beside the "
-              "other untimed validation scripts and the gallery on the machine's cores."]
+              "other untimed validation scripts and the gallery, its campaigns side by side on the machine's cores."]
     (out / "campaigns.md").write_text("\n".join(lines) + "\n")
     (out / "campaigns.json").write_text(json.dumps(rows, indent=1, default=float))
     from matplotlib.figure import Figure
