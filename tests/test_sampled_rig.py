@@ -52,6 +52,37 @@ def test_fast_path_is_the_nonlinear_rig_on_table4(table4, hold, delay):
     assert auto.fidelity == "linear"
 
 
+def _played(name, sample_rate, duration, kinds):
+    """The example rig as built (plate, chain, noise) playing its design's exact plan of a shipped target, at
+    each fidelity of ``kinds``."""
+    design = load_model()
+    target = read_target(DATA / name, design.simulator.mount_point)
+    plan = plan_exact(design.simulator, target, sample_rate=sample_rate, duration=duration, ramp=0.1)
+    t, f = plan.trajectory.time, plan.trajectory.leg_forces
+    rig = load_rig(DATA / "example_rig.toml").rig
+    return [dataclasses.replace(rig, fidelity=kind).run(t, f) for kind in kinds]
+
+
+def test_fast_path_is_the_nonlinear_rig_on_the_example_tones():
+    """The example tones (40-880 Hz): within 1e-4 RMS of the largest channel of its kind (measured 1.5e-6),
+    under the fast path's own estimate of its error (1.1e-5), so that ``auto`` plays them linear."""
+    fast, slow, auto = _played("example_tones.csv", 20_000.0, 0.5, ("linear", "nonlinear", "auto"))
+    difference = np.max(_relative(slow.measured, fast.measured))
+    assert difference < 1e-4 and difference <= fast.linearisation_error < 1e-4
+    assert auto.fidelity == "linear"
+
+
+def test_fast_paths_error_on_a_run_up_through_the_modes_is_as_estimated_and_auto_plays_it_nonlinear():
+    """A wheel's run-up through the suspension modes (1.7-40 Hz in 8 s), the largest motion of the shipped
+    targets: the linear machine is off the nonlinear one by 1.0e-3 RMS on Fz (its second-order terms; the
+    issue's goal of 1e-3 just missed), its own estimate says 8.1e-4, and ``auto`` plays it on the nonlinear
+    machine."""
+    fast, auto = _played("run_up_through_modes.toml", 10_000.0, 8.0, ("linear", "auto"))
+    assert auto.fidelity == "nonlinear"
+    difference = np.max(_relative(auto.measured, fast.measured))
+    assert 0.5 < fast.linearisation_error / difference < 2.0
+
+
 def test_fast_path_is_the_exact_sampled_zero_order_hold_system():
     """Without delay, the fast path is scipy's zero-order-hold discretisation of the continuous machine and chain
     (cont2discrete, then dlsim), to rounding."""
