@@ -37,27 +37,27 @@ from microvib.machine.rig import RigPlayer
 MOMENTS = [3e-5, 3e-5, 3e-5, 5e-6, 5e-6, 5e-6]        # a plate's force noise, and its moments' over ~0.15 m
 
 
-def machines(design, data, folder):
+#: seed -> the machine's name, what plays it, and what it is not told of
+MACHINES = {
+    201: ("rig, plate, hold", "rig", {}),
+    202: ("rig, no hold, 1.2 ms late", "rig", {"path": DrivePath("none", 1.2e-3)}),
+    203: ("rig, hold, mount 180 Hz", "rig", {"mount_frequency": 180.0, "mount_damping_ratio": 0.04}),
+    204: ("engine, no hold", "engine", {}),
+    205: ("engine, 1 ms late", "engine", {"delay": 1e-3}),
+    206: ("engine, mount 250 Hz", "engine", {"mount": (250.0, 0.05)})}
+
+
+def machine(seed, design, data, folder):
+    """The machine drawn with ``seed``: its name, its truth, its player and the chain its file declares."""
     from microvib.machine.engine import EnginePlayer
-    out = []
-    for seed, name, kind, change in (
-            (201, "rig, plate, hold", "rig", {}),
-            (202, "rig, no hold, 1.2 ms late", "rig", {"path": DrivePath("none", 1.2e-3)}),
-            (203, "rig, hold, mount 180 Hz", "rig", {"mount_frequency": 180.0, "mount_damping_ratio": 0.04}),
-            (204, "engine, no hold", "engine", {}),
-            (205, "engine, 1 ms late", "engine", {"delay": 1e-3}),
-            (206, "engine, mount 250 Hz", "engine", {"mount": (250.0, 0.05)})):
-        path = folder / f"rig_{seed}.toml"
-        path.write_text(draw_rig_text(design, data / "example_tolerances.toml", seed))
-        rig = load_rig(path)
-        if kind == "rig":
-            truth = dataclasses.replace(rig.rig, **change)
-            player, chain = RigPlayer(truth), declared_chain(rig.model.values["measurement"])
-        else:
-            truth = rig.rig
-            player, chain = EnginePlayer(rig.rig.machine, noise_density=MOMENTS, seed=seed, **change), {}
-        out.append((seed, name, truth, player, chain))
-    return out
+    name, kind, change = MACHINES[seed]
+    path = folder / f"rig_{seed}.toml"
+    path.write_text(draw_rig_text(design, data / "example_tolerances.toml", seed))
+    rig = load_rig(path)
+    if kind == "rig":
+        truth = dataclasses.replace(rig.rig, **change)
+        return name, truth, RigPlayer(truth), declared_chain(rig.model.values["measurement"])
+    return name, rig.rig, EnginePlayer(rig.rig.machine, noise_density=MOMENTS, seed=seed, **change), {}
 
 
 def _table(rows) -> list[str]:
@@ -85,7 +85,7 @@ def one_campaign(seed: int, label: str, work: Path) -> dict:
     design = load_model()
     folder = work / f"{seed}_{label.replace(' ', '_')}"
     folder.mkdir(parents=True)
-    seed, name, truth, player, chain = next(m for m in machines(design, data, folder) if m[0] == seed)
+    name, truth, player, chain = machine(seed, design, data, folder)
     target = read_target(data / TARGETS[label], design.simulator.mount_point)
     tones = label != "run-up through the modes"
     started = time.perf_counter()
@@ -123,7 +123,7 @@ if __name__ == "__main__":
     out.mkdir(parents=True, exist_ok=True)
     full = os.environ.get("MICROVIB_DOCS_ZOO") == "full"
     labels = [label for label in TARGETS if full or label != "example tones"]
-    seeds = [seed for seed in range(201, 207) if full or seed in (202, 203, 205, 206)]
+    seeds = [seed for seed in MACHINES if full or seed in (202, 203, 205, 206)]
     work = Path(tempfile.mkdtemp(prefix="microvib-zoo-"))
     # the campaigns are independent: one process each, as many at once as there are cores ("spawn": the
     # compiled kernels' threads do not survive a fork)

@@ -231,6 +231,13 @@ def dof_for_coherence(tolerance: float, target_coherence, count: int, probabilit
     return float(hi)
 
 
+def _db_ratio(measured, target) -> np.ndarray:
+    """``10 log10(measured / target)`` [dB]; nan where the target is zero (a measured zero is the smallest float)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(target > 0, 10 * np.log10(np.maximum(measured, np.finfo(float).tiny)
+                                                  / np.where(target > 0, target, 1)), np.nan)
+
+
 @dataclass(frozen=True)
 class SpectralComparison:
     """A measured spectral matrix against its target, line by line (:func:`compare_spectra`).
@@ -256,20 +263,14 @@ class SpectralComparison:
     @property
     def db_error(self) -> np.ndarray:
         """Each line's ASD error ``10 log10(measured / target)`` (m, 6); nan where the target's ASD is zero."""
-        t = np.real(np.diagonal(self.target, axis1=1, axis2=2))
-        m = np.real(np.diagonal(self.measured, axis1=1, axis2=2))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(t > 0, 10 * np.log10(np.maximum(m, np.finfo(float).tiny) / np.where(t > 0, t, 1)),
-                            np.nan)
+        return _db_ratio(np.real(np.diagonal(self.measured, axis1=1, axis2=2)),
+                         np.real(np.diagonal(self.target, axis1=1, axis2=2)))
 
     @property
     def trace_db_error(self) -> np.ndarray:
         """Each line's error of the trace, the sum of the ASDs (m,). [dB]"""
-        t = np.real(np.trace(self.target, axis1=1, axis2=2))
-        m = np.real(np.trace(self.measured, axis1=1, axis2=2))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(t > 0, 10 * np.log10(np.maximum(m, np.finfo(float).tiny) / np.where(t > 0, t, 1)),
-                            np.nan)
+        return _db_ratio(np.real(np.trace(self.measured, axis1=1, axis2=2)),
+                         np.real(np.trace(self.target, axis1=1, axis2=2)))
 
     @property
     def coherence_error(self) -> np.ndarray:
