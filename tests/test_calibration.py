@@ -219,3 +219,31 @@ def test_a_records_small_motion_prediction_is_the_rigs_measurement(paper_model):
     record = low_band_record(t, u, rig.play(t, u), cutoff_hz=60.0)
     error = record.predict(rig) - record.measured
     assert np.max(np.abs(error)) < 1e-4 * np.max(np.abs(record.measured))
+
+
+def test_the_fits_grouped_jacobian_is_the_column_by_column_forward_difference():
+    """Output-matrix entries stepped a channel apart at once give, bit for bit, the Jacobian that stepping each
+    alone gives (each channel's rows depend on its own row of O only), and the steps are scipy's own."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    from microvib.loop.fit_jacobian import column_groups, forward_steps, grouped_jacobian
+    rng = np.random.default_rng(7)
+    X = rng.standard_normal((40, 6, 6))           # a response per line, rows by channel, as O times it
+
+    def residual(z):
+        theta, O = z[:3], np.eye(6) + 0.01 * z[3:].reshape(6, 6)
+        shaped = X * (1 + theta[0] ** 2 + np.sin(theta[1]))[None] + theta[2] * X ** 2   # nonlinear in theta
+        data = np.einsum("ij,fjk->fik", O, shaped).ravel()
+        return np.concatenate([data, z[3:]])         # the prior rows of O's entries
+    z = np.concatenate([[0.3, -1.2, 0.0], rng.standard_normal(36)])
+    z[5] = 3.99999                                  # a step that would cross the bound is turned back
+    lower, upper = np.full(z.size, -4.0), np.full(z.size, 4.0)
+    channels = {3 + 6 * i + j: i for i in range(6) for j in range(6)}
+    groups = column_groups(channels, z.size)
+    assert len(groups) == 3 + 6 and all(len({channels[k] for k in g}) == len(g) for g in groups if len(g) > 1)
+    row_channel = np.broadcast_to(np.arange(6)[None, :, None], X.shape).ravel()
+    prior_row = {k: row_channel.size + k - 3 for k in range(3, z.size)}
+    f0 = residual(z)
+    J = grouped_jacobian(residual, z, f0, forward_steps(z, lower, upper), groups, channels, row_channel, prior_row)
+    reference = approx_derivative(residual, z, method="2-point", rel_step=1e-4, f0=f0, bounds=(lower, upper))
+    np.testing.assert_array_equal(J, reference)

@@ -123,6 +123,9 @@ class Parametrisation:
         params = [dataclasses.replace(p, sigma=max(p.sigma, 1e-9 * max(abs(p.design), 1e-3))) if p.sigma <= 0 else p
                   for p in params]
         self.parameters = params
+        #: each output-matrix entry's measured channel (its row of ``O``): the only rows of the residual it moves
+        self.output_channels = {k: int(p.name.split("[")[1].split(",")[0]) - 1 for k, p in enumerate(params)
+                                if p.name.startswith("measurement.output_matrix[")}
         self.p0 = np.array([p.design for p in params])
         self.sigma = np.array([p.sigma for p in params])
         self.prior = np.array([p.prior for p in params])
