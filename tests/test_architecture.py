@@ -16,7 +16,7 @@ PACKAGE = Path(microvib.__file__).parent
 
 #: The layers from the bottom up; each may import only the layers before it (and itself).
 LAYERS = [
-    {"errors", "_aliases"},
+    {"errors", "_aliases", "_threads"},
     {"mechanics"},          # the machine's physics
     {"disturbance"},        # what it reproduces, and how well
     {"machine"},            # the machine as built and measured

@@ -133,6 +133,21 @@ def test_fast_path_in_blocks_is_the_fast_path_whole(table4):
     np.testing.assert_allclose(np.concatenate([p.measured for p in pieces]), whole, atol=1e-6 * np.abs(whole).max())
 
 
+def test_a_kept_discretisation_starts_every_play_from_rest(table4):
+    """Plays share the machine's discretisation (kept with it), never its state: a play after another is the
+    play on a machine that played nothing, and the largest motion is each play's own."""
+    t, f = table4
+    rig = dataclasses.replace(load_rig(DATA / "example_rig.toml").rig, fidelity="linear",
+                              path=DrivePath("zoh", 2.7e-4))
+    first = rig.run(t, f)
+    rig.run(t[:3000], 3.0 * f[:3000])                         # another drive between, three times the force
+    again = rig.run(t, f)
+    np.testing.assert_array_equal(again.measured, first.measured)
+    assert again.linearisation_error == first.linearisation_error
+    fresh = dataclasses.replace(rig, machine=dataclasses.replace(rig.machine))      # nothing kept
+    np.testing.assert_array_equal(fresh.run(t, f).measured, first.measured)
+
+
 def test_auto_plays_a_large_motion_on_the_nonlinear_machine(table4):
     """A drive far beyond micro-vibration (the legs moved by a hundredth of their length): auto says nonlinear,
     linear is refused where the legs reach their end stops."""

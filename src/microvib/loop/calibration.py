@@ -74,6 +74,7 @@ import dataclasses
 import numpy as np
 from scipy.optimize import least_squares
 
+from .._threads import one_blas_thread
 from ..errors import MicrovibError, ModelError
 from ..machine.drive_path import HOLDS, DrivePath
 from ..mechanics.modes import normal_modes
@@ -161,8 +162,7 @@ def calibrate(design_rig, frf=None, **kwargs) -> Calibration:
     BLAS runs on one thread here: the fit's matrices are small, and OpenBLAS's idle threads spin, which on a
     machine shared with other work multiplies the CPU time the fit takes.
     """
-    from threadpoolctl import threadpool_limits
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         return _calibrate(design_rig, frf, **kwargs)
 
 

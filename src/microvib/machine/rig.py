@@ -49,12 +49,13 @@ drift, quantisation of the ADC and DAC.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from .._threads import one_blas_thread
 
 from ..mechanics import compiled
 from .drive_path import DEFAULT_PATH, DrivePath
@@ -336,7 +337,6 @@ class VirtualRig(KeepsDerived):
         """This rig as it plays the drive whose SHA-256 is ``digest``: its noise drawn from the rig's seed and
         the drive's, so that the same drive gives the same bytes and another drive other noise, as on
         hardware (``rig run`` hashes the drive file, :class:`RigPlayer` the drive's samples)."""
-        import dataclasses
         import hashlib
         return dataclasses.replace(self, seed=int(hashlib.sha256(f"{self.seed}:{digest}".encode()).hexdigest()[:15],
                                                   16))
@@ -350,7 +350,6 @@ class VirtualRig(KeepsDerived):
         change the blocks it gives from what it measured, as a controller's abort does). Where the linear
         machine leaves its range (``fidelity="auto"``) the nonlinear one plays the blocks from the start again
         and goes on."""
-        import dataclasses
         import itertools
         given, live, yielded = [], iter(blocks), 0       # the blocks taken so far, for the nonlinear machine
         try:
@@ -377,7 +376,6 @@ class VirtualRig(KeepsDerived):
     def blocks_or_nonlinear(self, blocks) -> list:
         """Every :class:`RigRun` of the drive that ``blocks()`` gives, in memory: with ``fidelity="auto"`` played
         again on the nonlinear machine when the linear one leaves its range."""
-        import dataclasses
         try:
             return list(self.run_blocks(blocks()))
         except TooLargeForLinear:
@@ -412,7 +410,7 @@ class VirtualRig(KeepsDerived):
             raise ModelError("drive.delay", f"a rig cannot play its drive early: the delay must not be negative, "
                                             f"got {self.path.delay!r} s")
         from .linear_mechanics import LINEAR_ERROR_LIMIT, STROKE_MARGIN, linearisation_error
-        from .sampled_rig import SampledRig
+        from .sampled_rig import discretised
         state, carry, runs, sampled = np.zeros(12), compiled.FixedStepState(), None, None
         if self.machine.max_stroke is not None:     # hardware's end stops, END_STOP_STIFFNESS times the membranes
             carry.end_stop[:] = (self.machine.max_stroke, END_STOP_STIFFNESS * self.machine.stiffness)
@@ -434,8 +432,9 @@ class VirtualRig(KeepsDerived):
                 t0, lag = float(time[0]), self._fine_delay(dt)
                 keep_before = SPLINE_HALO + int(np.ceil(self.path.delay / dt)) + 2
                 if self.fidelity != "nonlinear":      # a held drive's delay as the fine steps play it
-                    P = np.eye(6) if self.plate is None else self.plate.channels_from_wrench(np.eye(6)).T
-                    sampled = SampledRig(self.machine, analog, P, dt, lag * dt / m if held else self.path.delay)
+                    late, chain = (lag * dt / m if held else self.path.delay), tuple(_key_value(getattr(self, k))
+                                                                                     for k in CHAIN_FIELDS)
+                    sampled = discretised(self.machine, analog, self.plate, dt, late, chain)
             drive, saturated = self._as_played(drive, gain, limit)
             if sampled is not None:     # the linear rig at the drive rate: no fine steps at all
                 if not held:            # the spline through the samples, the block's and their neighbours'
@@ -444,7 +443,7 @@ class VirtualRig(KeepsDerived):
                                          np.concatenate([history_d, drive, ahead_d]))
                     history_t = np.concatenate([history_t, time])[-keep_before:]
                     history_d = np.concatenate([history_d, drive])[-keep_before:]
-                with threadpool_limits(limits=1, user_api="blas"):     # small products: a BLAS pool only spins
+                with one_blas_thread():     # small products: a BLAS pool only spins
                     analog_out = sampled.run(drive) if held else sampled.run_smooth(time, spline)
                     analog_out = (analog_out * (1.0 + analog.sensitivity_error)) @ analog.cross_talk.T
                     channels = runs[1].measure(analog_out)

@@ -34,8 +34,11 @@ linearisation (``|x| / L``) and by the fine chain's interpolation of the wrench,
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
-from threadpoolctl import threadpool_limits
+
+from .._threads import one_blas_thread
 
 from ..mechanics.kinematics import leg_jacobian
 from ..mechanics.lti import modal_recursion
@@ -46,6 +49,16 @@ from .measurement import _cascade
 CHUNK = 4096
 #: The pose is read at every this many samples for the excursion (the motion is far below the drive rate).
 POSE_EVERY = 4
+
+
+def discretised(machine, analog, plate, step: float, delay: float, chain_key) -> "SampledRig":
+    """:class:`SampledRig` of ``machine`` behind ``analog`` and ``plate`` (None: the ideal transducer), started from
+    rest. The discretisation is kept with the machine, by the chain's values (``chain_key``), the step and the
+    delay: the plays of a campaign, each rig with its own noise seed, share it."""
+    def compute():
+        P = np.eye(6) if plate is None else plate.channels_from_wrench(np.eye(6)).T
+        return plate, SampledRig(machine, analog, P, step, delay)      # the plate held: its id is in the key
+    return machine.derived(("sampled_rig", chain_key, float(step), float(delay)), compute)[1].started()
 
 
 class SampledRig:
@@ -123,6 +136,14 @@ class SampledRig:
         self._smooth_real, self._smooth_imag = np.ascontiguousarray(smooth.real), np.ascontiguousarray(smooth.imag)
         self.step, self.delay, self.fraction = float(step), float(delay), float(frac)
 
+    def started(self) -> "SampledRig":
+        """This discretisation from rest, as a run of its own: the modes' states, the delay line and the largest
+        motion seen start again at zero (the matrices, which never change, are shared)."""
+        run = copy.copy(self)
+        run._xi, run._history = np.zeros_like(self._xi), np.zeros_like(self._history)
+        run.largest_translation = run.largest_rotation = run.largest_stroke = 0.0
+        return run
+
     def run_smooth(self, time, spline):
         """The analog channels (n, k) at ``time`` (n,) for a drive read by ``spline`` (a quintic
         :class:`~microvib.mechanics.simulation.DriveSignal`, zero outside its samples) ``delay`` late.
@@ -142,7 +163,7 @@ class SampledRig:
         coefficients = np.stack(columns, axis=1).reshape(t.size, -1)       # (n, 2 x 6 orders x 6 legs)
         at_sample = columns[0]                                             # u(t_k - delay)
         out = np.empty((t.size, self.output.shape[0]))
-        with threadpool_limits(limits=1, user_api="blas"):
+        with one_blas_thread():
             for lo in range(0, t.size, CHUNK):
                 hi = min(lo + CHUNK, t.size)
                 block = coefficients[lo:hi].T
@@ -181,7 +202,7 @@ class SampledRig:
         drive = np.asarray(drive, dtype=float)
         joined = np.concatenate([self._history, drive])
         out = np.empty((drive.shape[0], self.output.shape[0]))
-        with threadpool_limits(limits=1, user_api="blas"):   # small products: a BLAS pool only spins
+        with one_blas_thread():   # small products: a BLAS pool only spins
             for lo in range(0, drive.shape[0], CHUNK):          # in pieces that stay in the cache
                 hi = min(lo + CHUNK, drive.shape[0])
                 out[lo:hi] = self._chunk(joined[lo:hi], joined[lo + 1:hi + 1])

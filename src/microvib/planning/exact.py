@@ -47,7 +47,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from .._threads import one_blas_thread
 
 from ..mechanics import compiled
 from ..mechanics.dynamics import momentum_matrix
@@ -106,7 +106,7 @@ def _blas_single_thread():
     The planner's matrix products are tiny (six columns); with two cores a
     spinning BLAS pool halves the speed of the kernels that follow it.
     """
-    return threadpool_limits(limits=1, user_api="blas")
+    return one_blas_thread()
 
 
 @dataclass(frozen=True)
