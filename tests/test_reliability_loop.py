@@ -255,13 +255,34 @@ def test_sigterm_during_a_play_says_what_is_kept(tmp_path):
 
 
 @pytest.mark.slow
-def test_two_identical_campaigns_write_the_same_bytes(tmp_path):
-    for name in ("a", "b"):
-        r = run(["campaign", "--out", tmp_path / name, *QUICK])
+def test_two_identical_campaigns_write_the_same_bytes_and_npy_keeps_the_same_values(tmp_path):
+    """The same campaign twice, once with --data-format npy: the same calibrated model, response and report byte
+    for byte (the report and summary naming .npy files where the other names .csv), every drive and measurement
+    the same numbers; the .npy campaign keeps no CSV, names its files in summary.json, and compare reads them back
+    as it reads the CSV."""
+    runs = {"a": [], "b": ["--data-format", "npy"]}
+    for name, options in runs.items():
+        r = run(["campaign", "--out", tmp_path / name, *options, *QUICK])
         summary = json.loads((tmp_path / name / "summary.json").read_text())
         assert r.exit_code == (0 if summary["stopped"].startswith("the tolerance is met") else 3), r.output
-    for name in ("summary.json", "report.html", "drive_1.csv", "calibrated.toml"):
-        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    a, b = tmp_path / "a", tmp_path / "b"
+    for name in ("calibrated.toml", "calibrated.json", "frf.npz"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    for name in ("summary.json", "report.html"):
+        assert (b / name).read_text().replace(".npy", ".csv") == (a / name).read_text(), name
+    summary = json.loads((b / "summary.json").read_text())
+    assert summary["final_drive"].endswith(".npy") and summary["excitation"] == "excitation.npy"
+    assert not list(b.glob("*.csv"))
+    assert sorted(p.stem for p in b.glob("*.npy")) == sorted(p.stem for p in a.glob("*.csv"))
+    for kept in b.glob("*.npy"):                     # 17 digits in the CSV: the same numbers, read back
+        np.testing.assert_array_equal(np.load(kept), np.loadtxt(a / f"{kept.stem}.csv", delimiter=",", skiprows=1))
+    r = run(["compare", "--wrench", b / summary["final_measured"], "--ramp", str(summary["settings"]["ramp"]),
+             "--json"])
+    assert r.exit_code == 0, r.output
+    r_csv = run(["compare", "--wrench", a / summary["final_measured"].replace(".npy", ".csv"), "--ramp",
+                 str(summary["settings"]["ramp"]), "--json"])
+    assert r.stdout == r_csv.stdout
+    one_line_error(run(["campaign", "--out", tmp_path / "d", "--data-format", "hdf5", *QUICK]), "--data-format")
 
 
 # --- also -------------------------------------------------------------------------------------------------------
@@ -313,22 +334,6 @@ def test_a_campaign_whose_player_hangs_stops_at_its_timeout(tmp_path):
     r = run(["campaign", "--out", out, "--player", player, "--player-timeout", "2", *QUICK])
     one_line_error(r, "timeout of 2 s")
     assert time.perf_counter() - started < 30 and not out.exists()
-
-
-@pytest.mark.slow
-def test_a_campaign_keeps_its_drives_as_npy_when_asked_and_they_read_back(tmp_path):
-    """--data-format npy: every drive and measurement a .npy (40 % of the CSV), named so in summary.json, and
-    read back by compare as the CSV would be."""
-    out = tmp_path / "c"
-    r = run(["campaign", "--out", out, "--data-format", "npy", *QUICK])
-    assert r.exit_code in (0, 3), r.output
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["final_drive"].endswith(".npy") and summary["excitation"] == "excitation.npy"
-    assert not list(out.glob("*.csv"))
-    r = run(["compare", "--wrench", out / summary["final_measured"], "--ramp", str(summary["settings"]["ramp"]),
-             "--json"])
-    assert r.exit_code == 0, r.output
-    one_line_error(run(["campaign", "--out", tmp_path / "d", "--data-format", "hdf5", *QUICK]), "--data-format")
 
 
 def test_calibrate_refuses_a_measurement_of_nothing_and_a_band_with_no_excitation(played, tmp_path):

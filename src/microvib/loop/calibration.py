@@ -43,7 +43,8 @@ the design (the tolerance of a machine as built), and ``r`` a record's weighted 
 
     minimise  sum |(H(p, f) - H_m(f)) / s(f)|^2  +  sum_records |r|^2  +  |z|^2,   |z_k| <= BOUND,
 
-by ``scipy.optimize.least_squares`` (trust-region reflective). The standard
+by ``scipy.optimize.least_squares`` (trust-region reflective), its Jacobian by forward differences with the
+output matrix's entries of distinct channels stepped at once (:mod:`.fit_jacobian`). The standard
 error ``s`` has a floor of :data:`MODEL_FLOOR` of the row's largest entry and
 a record's noise one of :data:`RECORD_FLOOR` of its channel's RMS, for what
 the small-motion model and the estimator cannot reproduce (leakage, images
