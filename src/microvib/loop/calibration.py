@@ -102,10 +102,6 @@ HOLD_MARGIN = 1.02
 #: part of ``|z|`` (in prior spreads: a change of a thousandth of an uncertainty, or less).
 FTOL = 1e-10
 XTOL = 1e-5
-#: The short fits (a hold's, a resonance's) stop when the cost changes by less than this relative part: they are
-#: compared at :data:`HOLD_MARGIN` (and a resonance at 0.7), so a tenth of a percent decides, and the whole fit
-#: that follows converges from where they stop.
-SHORT_FTOL = 1e-3
 
 
 def _selected_lines(design_rig, frf, band, excited):
@@ -234,7 +230,7 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
             parts += [np.arange(2 * ph.measured.size) % 6 for ph in phasors]
         return np.concatenate(parts) if parts else np.zeros(0, int)
 
-    def fit(shape, z0, iterations, with_records=True, ftol=FTOL):
+    def fit(shape, z0, iterations, with_records=True):
         n = size(with_records)
         last = {}
 
@@ -254,7 +250,7 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
                                     shape.output_channels, channels, prior_row)
         z0 = np.clip(z0, shape.lower + 0.05, shape.upper - 0.05)   # inside: trf's steps at a bound shrink to nothing
         return least_squares(residual, z0, jac=jacobian, bounds=(shape.lower, shape.upper), x_scale=1.0,
-                             xtol=XTOL, ftol=ftol, max_nfev=iterations)
+                             xtol=XTOL, ftol=FTOL, max_nfev=iterations)
 
     def chi_square(shape, z, with_records=True):
         data = data_residual(shape, z, with_records)
@@ -300,7 +296,7 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
     for hold in holds:
         shape = shape_for(hold, mount)
         if quick:
-            solution = fit(shape, start_of(shape), 12, with_records=False, ftol=SHORT_FTOL)
+            solution = fit(shape, start_of(shape), 12, with_records=False)
             tried[hold] = (chi_square(shape, solution.x, False), shape, solution)
         else:
             tried[hold] = (None, shape, None)
@@ -319,8 +315,7 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
         structure = residual_structure(f, H, shape.rig(solution.x).response(f, sample_rate), weight)
         if structure["resonance"] is not None:
             trial_shape = shape_for(hold, structure["resonance"], delay=float(shape.values(solution.x)[-1]))
-            trial = fit(trial_shape, start_of(trial_shape, shape, solution.x), 12, with_records=False,
-                        ftol=SHORT_FTOL)
+            trial = fit(trial_shape, start_of(trial_shape, shape, solution.x), 12, with_records=False)
             if chi_square(trial_shape, trial.x, False) < 0.7 * chi_square(shape, solution.x, False):
                 fm = trial_shape.values(trial.x)[-3]
                 findings.append(structure["messages"][0] + f"; fitted as a mount resonance at {fm:.4g} Hz")
