@@ -99,7 +99,8 @@ MIN_COHERENCE = 0.5
 #: kept, and the calibration says so (the reported hold is then no evidence of the hardware's).
 HOLD_MARGIN = 1.02
 #: The fit stops when the cost changes by less than this relative part, or its step by less than this relative
-#: part of ``|z|`` (in prior spreads: a change of a thousandth of an uncertainty, or less).
+#: part of ``|z|`` (in prior spreads; on Table 4 the iterations past it moved no parameter by 1e-5 of its
+#: uncertainty).
 FTOL = 1e-10
 XTOL = 1e-5
 

@@ -50,6 +50,7 @@ drift, quantisation of the ADC and DAC.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -260,11 +261,14 @@ class VirtualRig(KeepsDerived):
             return self._output @ W @ (analog.cross_talk * (1.0 + analog.sensitivity_error)[None, :]) @ P
         return self._chain_derived(("chain_gains",), compute)
 
+    def _chain_key(self) -> tuple:
+        """The chain's values (:data:`CHAIN_FIELDS`) as a dictionary key."""
+        return tuple(_key_value(getattr(self, name)) for name in CHAIN_FIELDS)
+
     def _chain_derived(self, key, compute):
         """``compute()`` of what the chain alone gives (machine, path, noise and seed aside), kept by the chain's
         values: a fit tries many machines on one chain (a Jacobian's mechanical columns) and pays for it once."""
-        chain = tuple(_key_value(getattr(self, name)) for name in CHAIN_FIELDS)
-        whole = (chain, key)
+        whole = (self._chain_key(), key)
         if whole in _CHAIN_DERIVED:
             _CHAIN_DERIVED[whole] = _CHAIN_DERIVED.pop(whole)          # the most recently used last
         else:
@@ -350,7 +354,6 @@ class VirtualRig(KeepsDerived):
         change the blocks it gives from what it measured, as a controller's abort does). Where the linear
         machine leaves its range (``fidelity="auto"``) the nonlinear one plays the blocks from the start again
         and goes on."""
-        import itertools
         given, live, yielded = [], iter(blocks), 0       # the blocks taken so far, for the nonlinear machine
         try:
             for piece in self.run_blocks(given.append(b) or b for b in live):
@@ -432,9 +435,8 @@ class VirtualRig(KeepsDerived):
                 t0, lag = float(time[0]), self._fine_delay(dt)
                 keep_before = SPLINE_HALO + int(np.ceil(self.path.delay / dt)) + 2
                 if self.fidelity != "nonlinear":      # a held drive's delay as the fine steps play it
-                    late, chain = (lag * dt / m if held else self.path.delay), tuple(_key_value(getattr(self, k))
-                                                                                     for k in CHAIN_FIELDS)
-                    sampled = discretised(self.machine, analog, self.plate, dt, late, chain)
+                    late = lag * dt / m if held else self.path.delay
+                    sampled = discretised(self.machine, analog, self.plate, dt, late, self._chain_key())
             drive, saturated = self._as_played(drive, gain, limit)
             if sampled is not None:     # the linear rig at the drive rate: no fine steps at all
                 if not held:            # the spline through the samples, the block's and their neighbours'
@@ -520,7 +522,6 @@ class RigPlayer:
     def stream(self, blocks):
         """:meth:`VirtualRig.stream`, its noise drawn from the first block's bytes."""
         import hashlib
-        import itertools
         pieces = iter(blocks)
         first = next(pieces, None)
         if first is None:

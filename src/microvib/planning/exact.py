@@ -47,8 +47,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from .._threads import one_blas_thread
 
+from .._threads import one_blas_thread
 from ..mechanics import compiled
 from ..mechanics.dynamics import momentum_matrix
 from ..errors import MicrovibError, RequestError
