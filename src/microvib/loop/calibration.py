@@ -43,8 +43,9 @@ the design (the tolerance of a machine as built), and ``r`` a record's weighted 
 
     minimise  sum |(H(p, f) - H_m(f)) / s(f)|^2  +  sum_records |r|^2  +  |z|^2,   |z_k| <= BOUND,
 
-by ``scipy.optimize.least_squares`` (trust-region reflective), its Jacobian by forward differences with the
-output matrix's entries of distinct channels stepped at once (:mod:`.fit_jacobian`). The standard
+by ``scipy.optimize.least_squares`` (trust-region reflective) on the residual projected onto its Jacobian's
+columns, an exact residual of ``p + 1`` rows (:mod:`.projected_fit`), the Jacobian by forward differences with
+the output matrix's entries of distinct channels stepped at once (:mod:`.fit_jacobian`). The standard
 error ``s`` has a floor of :data:`MODEL_FLOOR` of the row's largest entry and
 a record's noise one of :data:`RECORD_FLOOR` of its channel's RMS, for what
 the small-motion model and the estimator cannot reproduce (leakage, images
@@ -73,7 +74,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .._threads import one_blas_thread
 from ..errors import MicrovibError, ModelError
@@ -82,6 +82,7 @@ from ..mechanics.modes import normal_modes
 from .calibration_result import MAX_REDUCED_CHI_SQUARE, SUSPECT_SIGMA, Calibration
 from .fit_jacobian import column_groups, forward_steps, grouped_jacobian
 from .parameters import BOUND, DEFAULT_PRIORS, Parameter, Parametrisation
+from .projected_fit import projected_least_squares
 from .residuals import coarse_delay, residual_structure
 
 __all__ = ["BOUND", "Calibration", "DEFAULT_PRIORS", "MAX_REDUCED_CHI_SQUARE", "MODE_MARGIN", "Parameter",
@@ -250,8 +251,8 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
             return grouped_jacobian(residual, z, f0, forward_steps(z, shape.lower, shape.upper), groups,
                                     shape.output_channels, channels, prior_row)
         z0 = np.clip(z0, shape.lower + 0.05, shape.upper - 0.05)   # inside: trf's steps at a bound shrink to nothing
-        return least_squares(residual, z0, jac=jacobian, bounds=(shape.lower, shape.upper), x_scale=1.0,
-                             xtol=XTOL, ftol=FTOL, max_nfev=iterations)
+        return projected_least_squares(residual, jacobian, z0, bounds=(shape.lower, shape.upper), xtol=XTOL,
+                                       ftol=FTOL, max_nfev=iterations)
 
     def chi_square(shape, z, with_records=True):
         data = data_residual(shape, z, with_records)
