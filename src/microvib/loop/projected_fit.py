@@ -83,7 +83,7 @@ def projected_least_squares(residual, jacobian, z0, *, bounds, xtol: float, ftol
         def projected_jacobian(x, Q=Q, start=z.tobytes()):
             J = full_jacobian(x)
             A = Q.T @ J
-            outside = np.sqrt(max(0.0, 1.0 - np.sum(A**2) / np.sum(J**2)))    # |J - Q Q^T J| / |J|
+            outside = np.sqrt(max(0.0, 1.0 - np.vdot(A, A) / np.vdot(J, J)))    # |J - Q Q^T J| / |J|
             if x.tobytes() != start and outside > drift:
                 raise _Rebase(x.copy())
             r = full_residual(x)
