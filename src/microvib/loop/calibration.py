@@ -101,8 +101,9 @@ MIN_COHERENCE = 0.5
 HOLD_MARGIN = 1.02
 #: The fit stops when the cost changes by less than this relative part, or its step by less than this relative
 #: part of ``|z|`` (in prior spreads; on Table 4 the iterations past it moved no parameter by 1e-5 of its
-#: uncertainty).
-FTOL = 1e-10
+#: uncertainty). A relative change of 1e-7 is a chi-square change of about 1e-3 on Table 4 (chi-square 5770
+#: over 16 400 degrees of freedom): a thousandth of the change that moves a parameter by its standard deviation.
+FTOL = 1e-7
 XTOL = 1e-5
 
 
