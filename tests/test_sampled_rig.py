@@ -39,15 +39,22 @@ def _relative(a, b):
 def test_fast_path_is_the_nonlinear_rig_on_table4(table4, hold, delay):
     """The example rig (plate, sensor resonances, anti-alias filter, cross talk, noise), held or smooth, late or
     not: the linear path measures what the nonlinear one does, noise and all, to within 1e-4 (measured: 3e-6
-    held, 3e-5 smooth, the smooth one's the fine chain's interpolation of the wrench)."""
+    held, 3e-5 smooth, the smooth one's the fine chain's interpolation of the wrench); the second-order one as
+    well, closer held (measured 3e-7, the nonlinear rig's own integration)."""
     t, f = table4
     rig = dataclasses.replace(load_rig(DATA / "example_rig.toml").rig, path=DrivePath(hold, delay))
     fast = dataclasses.replace(rig, fidelity="linear").run(t, f)
     slow = dataclasses.replace(rig, fidelity="nonlinear").run(t, f)
-    assert fast.fidelity == "linear" and slow.fidelity == "nonlinear"
+    second = dataclasses.replace(rig, fidelity="second-order").run(t, f)
+    assert fast.fidelity == "linear" and slow.fidelity == "nonlinear" and second.fidelity == "second-order"
     assert np.max(_relative(slow.measured, fast.measured)) < 1e-4
     assert fast.linearisation_error < 1e-4
     np.testing.assert_allclose(fast.raw, slow.raw, atol=1e-4 * np.abs(slow.raw).max())
+    assert np.max(_relative(slow.measured, second.measured)) < 1e-4
+    if hold == "zoh":
+        assert np.max(_relative(slow.measured, second.measured)) < 0.3 * np.max(_relative(slow.measured,
+                                                                                           fast.measured))
+    assert second.linearisation_error == pytest.approx(fast.linearisation_error**2)
     auto = dataclasses.replace(rig, fidelity="auto").run(t, f)
     assert auto.fidelity == "linear"
 
@@ -72,15 +79,28 @@ def test_fast_path_is_the_nonlinear_rig_on_the_example_tones():
     assert auto.fidelity == "linear"
 
 
-def test_fast_paths_error_on_a_run_up_through_the_modes_is_as_estimated_and_auto_plays_it_nonlinear():
+@pytest.mark.parametrize("hold", ["zoh", "none"])
+def test_second_order_path_is_the_nonlinear_rig_on_a_run_up_through_the_modes_and_auto_plays_it(hold):
     """A wheel's run-up through the suspension modes (1.7-40 Hz in 8 s), the largest motion of the shipped
-    targets: the linear machine is off the nonlinear one by 1.0e-3 RMS on Fz (its second-order terms; the
-    issue's goal of 1e-3 just missed), its own estimate says 8.1e-4, and ``auto`` plays it on the nonlinear
-    machine."""
-    fast, auto = _played("run_up_through_modes.toml", 10_000.0, 8.0, ("linear", "auto"))
-    assert auto.fidelity == "nonlinear"
-    difference = np.max(_relative(auto.measured, fast.measured))
-    assert 0.5 < fast.linearisation_error / difference < 2.0
+    targets. The linear machine is off the nonlinear one by 1.0e-3 RMS on Fz (its second-order terms), as its
+    own estimate says (8.1e-4); with the second-order correction by 2.0e-6 held and 9.7e-6 smooth (the
+    nonlinear rig's own fine chain there), within the square of that estimate's order (6.6e-7, the third-order
+    terms, beside the nonlinear rig's integration). ``auto`` finds the linear estimate over its limit and plays
+    the second-order machine: the same bytes."""
+    design = load_model()
+    target = read_target(DATA / "run_up_through_modes.toml", design.simulator.mount_point)
+    plan = plan_exact(design.simulator, target, sample_rate=10_000.0, duration=8.0, ramp=0.1)
+    t, f = plan.trajectory.time, plan.trajectory.leg_forces
+    rig = dataclasses.replace(load_rig(DATA / "example_rig.toml").rig, path=DrivePath(hold, 0.0))
+    fast, second, slow, auto = (dataclasses.replace(rig, fidelity=kind).run(t, f)
+                                for kind in ("linear", "second-order", "nonlinear", "auto"))
+    linear_difference = np.max(_relative(slow.measured, fast.measured))
+    assert 0.5 < fast.linearisation_error / linear_difference < 2.0
+    assert np.max(_relative(slow.measured, second.measured)) < 2e-5
+    assert np.max(_relative(slow.measured, second.measured)) < 0.02 * linear_difference
+    assert second.linearisation_error == pytest.approx(fast.linearisation_error**2)
+    assert auto.fidelity == "second-order"
+    np.testing.assert_array_equal(auto.measured, second.measured)
 
 
 def test_fast_path_is_the_exact_sampled_zero_order_hold_system():
@@ -131,6 +151,14 @@ def test_fast_path_in_blocks_is_the_fast_path_whole(table4):
     whole = smooth.run(t, f).measured
     pieces = list(smooth.run_blocks([(t[a:b], f[a:b]) for a, b in zip(cuts, cuts[1:]) if b > a]))
     np.testing.assert_allclose(np.concatenate([p.measured for p in pieces]), whole, atol=1e-6 * np.abs(whole).max())
+    # the second-order correction's own state carried from block to block, as the linear one's (the correction
+    # is some 1e-5 of the signal here: one dropped at a cut would show a million times over the tolerance)
+    for path in (DrivePath("zoh", 2.7e-4), DrivePath("none", 2.7e-4)):
+        second = dataclasses.replace(rig, fidelity="second-order", path=path)
+        whole = second.run(t, f).measured
+        pieces = list(second.run_blocks([(t[a:b], f[a:b]) for a, b in zip(cuts, cuts[1:]) if b > a]))
+        np.testing.assert_allclose(np.concatenate([p.measured for p in pieces]), whole, rtol=1e-12,
+                                   atol=1e-11 * np.abs(whole).max())
 
 
 def test_a_kept_discretisation_starts_every_play_from_rest(table4):

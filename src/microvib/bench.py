@@ -267,6 +267,8 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0)
     a, b = nonlinear.run(short.time, short.leg_forces).measured, linear.run(short.time, short.leg_forces).measured
     out["rig_linear_difference"] = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(a**2)))
     out["rig_oversampling"] = rig.oversampling
+    progress("virtual rig: a run-up through the suspension modes (8 s at 10 kHz) at each fidelity ...")
+    out.update(_run_up_fidelities(model, rig, max(8.0 * scale, 0.5)))
     if scale == 1.0:            # a quick run leaves it out: a campaign cannot be scaled down to a smoke test
         progress("a Table 4 campaign on the example rig: its plays and its own computation ...")
         with resources.as_file(resources.files("microvib.data").joinpath("example_rig.toml")) as rig_path:
@@ -284,6 +286,35 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0)
     out["long_run_s_per_simulated_s"] = last.get("s_per_simulated_s")
     out["long_run_minutes"] = last.get("minutes")
     return out
+
+
+def _rms_difference(measured, reference) -> float:
+    """The largest channel's RMS difference over the largest RMS of its kind (forces, moments)."""
+    rms = np.sqrt(np.mean(reference**2, axis=0))
+    of_kind = np.r_[[rms[:3].max()] * 3, [rms[3:].max()] * 3]
+    return float(np.max(np.sqrt(np.mean((measured - reference) ** 2, axis=0)) / of_kind))
+
+
+def _run_up_fidelities(model, rig, duration: float) -> dict:
+    """The example rig playing the design's exact plan of the shipped run-up through the suspension modes at each
+    fidelity: real-time factors and each fast path's difference from the nonlinear rig."""
+    import dataclasses
+    from importlib import resources
+
+    from .files.targets import read_target
+    from .planning import plan_exact
+    target = read_target(resources.files("microvib.data").joinpath("run_up_through_modes.toml"), model.mount_point)
+    plan = plan_exact(model, target, sample_rate=10_000.0, duration=duration, ramp=0.1)
+    t, f = plan.trajectory.time, plan.trajectory.leg_forces
+    factors, measured = {}, {}
+    for kind in ("nonlinear", "linear", "second-order"):
+        played = dataclasses.replace(rig, fidelity=kind)
+        played.run(t[:200], f[:200])                    # its discretisation made: the play alone is timed
+        factors[kind] = duration / _timed(lambda: played.run(t, f), repeat=1 if kind == "nonlinear" else 3)
+        measured[kind] = played.run(t, f).measured
+    return {"rig_run_up_s": duration, "rig_run_up_realtime_factor": factors,
+            "rig_run_up_difference": {kind: _rms_difference(measured[kind], measured["nonlinear"])
+                                      for kind in ("linear", "second-order")}}
 
 
 def format_benchmarks(r: dict) -> str:
@@ -322,6 +353,12 @@ def format_benchmarks(r: dict) -> str:
     lines.append(f"virtual rig, linear fast path (machine and chain exact at the drive rate): real-time factor "
                  f"{rtf:.1f} (goal >= 50: {verdict(rtf >= 50)}; moonshot 200), {rtf / r['rig_realtime_factor']:.0f}x "
                  f"the nonlinear rig; measured wrench within {r['rig_linear_difference']:.1e} RMS of it")
+    rtf, off = r["rig_run_up_realtime_factor"], r["rig_run_up_difference"]
+    lines.append(f"virtual rig, a run-up through the suspension modes ({r['rig_run_up_s']:g} s at 10 kHz): real-time "
+                 f"factor {rtf['nonlinear']:.1f} nonlinear, {rtf['linear']:.0f} linear, {rtf['second-order']:.0f} "
+                 f"second-order; off the nonlinear rig by {off['linear']:.1e} RMS linear (goal <= 1e-3: "
+                 f"{verdict(off['linear'] <= 1e-3)}), {off['second-order']:.1e} second-order "
+                 f"({verdict(off['second-order'] <= 1e-3)})")
     compute = r["campaign_table4_compute_s"]
     if compute is None:
         lines.append("campaign, Table 4 on the example rig: not run in a quick run")

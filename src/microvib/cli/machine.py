@@ -68,8 +68,10 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
                                                help="Also write the plate's eight measured channels (plate rigs)."),
             fidelity: Optional[str] = typer.Option(None, "--fidelity",
                                                    help="The machine played: linear (about its pose, exact, fast), "
-                                                        "nonlinear (the full dynamics) or auto (linear where its "
-                                                        "estimated error is small); the rig file's, else auto.")):
+                                                        "second-order (that with its second-order correction), "
+                                                        "nonlinear (the full dynamics) or auto (the first of "
+                                                        "these whose estimated error is small); the rig file's, "
+                                                        "else auto.")):
     """Play a drive on the virtual rig: held by the DAC, saturated at max_force, measured with noise and delay.
 
     Writes the measured wrench on the mount about O (for a plate rig, the
@@ -89,6 +91,7 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
     import hashlib
 
     from ..files.rig_file import load_rig
+    from ..machine.linear_mechanics import check_fidelity
     from ..machine.rig import TooLargeForLinear
     from ..files import SeriesReader, SeriesWriter, check_outputs, drive_columns, sidecar
     from ..machine.plate import PLATE_CHANNELS
@@ -102,9 +105,7 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
     # so the same drive on the same rig gives the same bytes and another drive other noise
     rig = loaded.rig.for_drive(drive_sha)
     if fidelity is not None:
-        if fidelity not in ("auto", "linear", "nonlinear"):
-            raise RequestError("fidelity", f"must be auto, linear or nonlinear, got {fidelity!r}")
-        rig = dataclasses.replace(rig, fidelity=fidelity)
+        rig = dataclasses.replace(rig, fidelity=check_fidelity(fidelity, "fidelity", RequestError))
     if raw is not None and rig.plate is None:
         raise RequestError("raw", "this rig measures the wrench itself (no [measurement.plate]): no raw channels")
     reader = SeriesReader(drive, drive_columns(rig.machine))
@@ -126,10 +127,12 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
                 bar.update(piece.time.size)
         return saturated, latency, step, stops, played, error
 
-    try:
-        saturated, latency, step, stops, played, error = play(rig)
-    except TooLargeForLinear:          # auto: the linear machine left its range; the whole drive again, nonlinear
-        saturated, latency, step, stops, played, error = play(dataclasses.replace(rig, fidelity="nonlinear"))
+    while True:
+        try:
+            saturated, latency, step, stops, played, error = play(rig)
+            break
+        except TooLargeForLinear as fall:   # auto: the machine left its range; the whole drive again, the next one
+            rig = dataclasses.replace(rig, _rung=fall.rung)
     from ..files import read_sidecar
     drive_meta = read_sidecar(drive)
     meta = {"kind": "microvib wrench", "engine": "virtual rig", "rig": str(rig_file.resolve()),
@@ -146,7 +149,7 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
                  f"steps ({stops * step / rig.oversampling * 1e3:.3g} ms): the wrench shows the impacts")
     typer.echo(f"wrote {out}: {reader.rows} samples{note}; machine played "
                + ("nonlinear (the full dynamics)" if played == "nonlinear" else
-                  f"linear about its pose (estimated error {error:.2g} of the signal)"))
+                  f"{played} about its pose (estimated error {error:.2g} of the signal)"))
     if step is not None and rig.anti_alias_hz is not None and rig.anti_alias_hz >= 0.5 / step:
         typer.echo(f"warning: the record aliases: the chain's anti-alias filter ({rig.anti_alias_hz:g} Hz) lies at "
                    f"or above the Nyquist frequency of the drive's rate ({0.5 / step:g} Hz), so what the wrench "

@@ -22,6 +22,7 @@ def rig_from_table(simulator: Simulator, table: dict, path=None):
     """The :class:`~microvib.machine.rig.VirtualRig` of ``simulator`` measured as a ``[measurement]`` table says, its
     drive through ``path`` (a :class:`~microvib.machine.drive_path.DrivePath`; the default hold when None)."""
     from ..machine.drive_path import DEFAULT_PATH
+    from ..machine.linear_mechanics import check_fidelity
     from ..machine.rig import VirtualRig
 
     if not isinstance(table, dict):
@@ -54,10 +55,7 @@ def rig_from_table(simulator: Simulator, table: dict, path=None):
         if key in table:
             options[key] = number("measurement", key, table[key])
     if "fidelity" in table:
-        if table["fidelity"] not in ("auto", "linear", "nonlinear"):
-            raise ModelError("measurement.fidelity", f"must be 'auto', 'linear' or 'nonlinear', got "
-                                                     f"{table['fidelity']!r}")
-        options["fidelity"] = table["fidelity"]
+        options["fidelity"] = check_fidelity(table["fidelity"], "measurement.fidelity", ModelError)
     for key in ("anti_alias_order", "oversampling", "seed"):
         if key in table:
             value = table[key]

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ModelError
+from ..mechanics.simulation import DriveSignal
 
 #: The holds a drive path may have.
 HOLDS = ("zoh", "none")
@@ -114,3 +115,17 @@ def format_duration(seconds: float) -> str:
 
 #: What microvib assumed before paths were declared or fitted: a DAC that holds, no delay.
 DEFAULT_PATH = DrivePath()
+
+
+class DelayedSpline(DriveSignal):
+    """A drive read by its quintic spline ``delay`` seconds late (zero before its first sample)."""
+
+    def __init__(self, time, forces, delay: float):
+        super().__init__(time, forces)
+        self.delay = float(delay)
+
+    def __call__(self, t):
+        return super().__call__(np.asarray(t, dtype=float) - self.delay)
+
+    def scaled(self, gain) -> "DelayedSpline":
+        return DelayedSpline(self.time, self.forces * gain, self.delay)

@@ -59,26 +59,13 @@ import numpy as np
 from .._threads import one_blas_thread
 
 from ..mechanics import compiled
-from .drive_path import DEFAULT_PATH, DrivePath
+from .drive_path import DEFAULT_PATH, DelayedSpline, DrivePath
 from ..errors import ModelError
+from .linear_mechanics import check_fidelity
 from .measurement import MeasurementChain
 from ..mechanics.model import KeepsDerived, Simulator
 from .plate import ForcePlate
 from ..mechanics.simulation import SPLINE_HALO, DriveSignal, HeldDrive, simulate
-
-
-class _DelayedSpline(DriveSignal):
-    """A drive read by its quintic spline ``delay`` seconds late (zero before its first sample)."""
-
-    def __init__(self, time, forces, delay: float):
-        super().__init__(time, forces)
-        self.delay = float(delay)
-
-    def __call__(self, t):
-        return super().__call__(np.asarray(t, dtype=float) - self.delay)
-
-    def scaled(self, gain) -> "_DelayedSpline":
-        return _DelayedSpline(self.time, self.forces * gain, self.delay)
 
 
 def _before_jumps(machine: Simulator, run, jumps: np.ndarray) -> np.ndarray:
@@ -121,12 +108,17 @@ class RigRun:
     latency_samples: int = 0         #: the latency applied, in samples
     notes: list = field(default_factory=list)
     end_stop_steps: int = 0          #: integration steps begun with a leg on its end stop (max_stroke)
-    fidelity: str = "nonlinear"      #: the machine played: "linear" (about its pose, exact) or "nonlinear"
+    fidelity: str = "nonlinear"      #: the machine played: "linear", "second-order" (about its pose) or "nonlinear"
     linearisation_error: float | None = None    #: the linear machine's estimated relative error (linear only)
 
 
 class TooLargeForLinear(Exception):
-    """The linear machine's motion left its range (end stops, or an error estimate over the limit)."""
+    """The linear machine's motion left its range (end stops, or an error estimate over the limit); ``rung``: the
+    fidelity of :data:`~microvib.machine.linear_mechanics.AUTO_LADDER` to play it with instead."""
+
+    def __init__(self, rung: int):
+        super().__init__(rung)
+        self.rung = rung
 
 
 #: The fields :meth:`VirtualRig.measuring_response` and :meth:`VirtualRig.chain_gains` read (besides the plate,
@@ -170,13 +162,14 @@ class VirtualRig(KeepsDerived):
     output_matrix : ndarray (6, 6) or None
         What the acquisition makes of the wrench the chain gives, ``y = O w`` (a calibration's fitted
         sensitivities and cross talk, at the wrench); None: the identity.
-    fidelity : {"auto", "linear", "nonlinear"}
+    fidelity : {"auto", "linear", "second-order", "nonlinear"}
         The machine played: ``"nonlinear"`` integrates the full dynamics (RK4); ``"linear"`` the machine
         linearised about its pose with the analog chain, exactly at the drive rate
-        (:mod:`~microvib.machine.sampled_rig`, many times faster); ``"auto"`` (default) the linear one where
-        its estimated error (:func:`~microvib.machine.linear_mechanics.linearisation_error`) stays below
-        :data:`~microvib.machine.linear_mechanics.LINEAR_ERROR_LIMIT` and no leg nears its end stop, else the
-        play is made again nonlinear.
+        (:mod:`~microvib.machine.sampled_rig`, many times faster); ``"second-order"`` that and its correction
+        by the linear motion's own residual (:mod:`~microvib.mechanics.second_order`); ``"auto"`` (default)
+        the first of these whose estimated error (:func:`~microvib.machine.linear_mechanics.linearisation_error`)
+        stays below :data:`~microvib.machine.linear_mechanics.LINEAR_ERROR_LIMIT` with no leg near its end stop,
+        the play made again with the next where it does not (:data:`~microvib.machine.linear_mechanics.AUTO_LADDER`).
     noise_density : ndarray or float
         White noise at the ADC, one-sided amplitude density per channel. [N/sqrt(Hz), N m/sqrt(Hz)]
     anti_alias_hz : float or None
@@ -206,10 +199,10 @@ class VirtualRig(KeepsDerived):
     mount_damping_ratio: float | None = None
     output_matrix: object = None
     fidelity: str = "auto"
+    _rung: int = field(default=0, repr=False)       #: with fidelity "auto": the AUTO_LADDER's fidelity tried now
 
     def __post_init__(self):
-        if self.fidelity not in ("auto", "linear", "nonlinear"):
-            raise ModelError("measurement.fidelity", f"must be 'auto', 'linear' or 'nonlinear', got {self.fidelity!r}")
+        check_fidelity(self.fidelity, "measurement.fidelity", ModelError)
         if self.output_matrix is not None:
             O = np.asarray(self.output_matrix, dtype=float)
             if O.shape != (6, 6) or not np.all(np.isfinite(O)) or np.any(np.abs(np.diag(O) - 1) >= 0.5) \
@@ -354,18 +347,19 @@ class VirtualRig(KeepsDerived):
         change the blocks it gives from what it measured, as a controller's abort does). Where the linear
         machine leaves its range (``fidelity="auto"``) the nonlinear one plays the blocks from the start again
         and goes on."""
-        given, live, yielded = [], iter(blocks), 0       # the blocks taken so far, for the nonlinear machine
-        try:
-            for piece in self.run_blocks(given.append(b) or b for b in live):
-                yielded += 1
-                yield piece.measured
-        except TooLargeForLinear:
-            # with fidelity="auto", as a whole play does: the nonlinear machine from the start, its blocks after
-            # those already measured (those stay the linear machine's, within its error limit of each other)
-            nonlinear = dataclasses.replace(self, fidelity="nonlinear")
-            for k, piece in enumerate(nonlinear.run_blocks(itertools.chain(list(given), live))):
-                if k >= yielded:
-                    yield piece.measured
+        given, live, yielded, rig = [], iter(blocks), 0, self     # the blocks taken so far, for a replay
+        while True:
+            # with fidelity="auto", as a whole play does: the next machine from the start, its blocks after those
+            # already measured (those stay the last machine's, within its error limit of each other)
+            try:
+                taken = itertools.chain(list(given), (given.append(b) or b for b in live))
+                for k, piece in enumerate(rig.run_blocks(taken)):
+                    if k >= yielded:
+                        yielded += 1
+                        yield piece.measured
+                return
+            except TooLargeForLinear as fall:
+                rig = dataclasses.replace(rig, _rung=fall.rung)
 
     def run(self, time: np.ndarray, drive: np.ndarray) -> RigRun:
         """The whole play of one drive in memory (:meth:`run_blocks` for long ones)."""
@@ -378,11 +372,13 @@ class VirtualRig(KeepsDerived):
 
     def blocks_or_nonlinear(self, blocks) -> list:
         """Every :class:`RigRun` of the drive that ``blocks()`` gives, in memory: with ``fidelity="auto"`` played
-        again on the nonlinear machine when the linear one leaves its range."""
-        try:
-            return list(self.run_blocks(blocks()))
-        except TooLargeForLinear:
-            return list(dataclasses.replace(self, fidelity="nonlinear").run_blocks(blocks()))
+        again with the next fidelity where the linear machine leaves its range."""
+        rig = self
+        while True:
+            try:
+                return list(rig.run_blocks(blocks()))
+            except TooLargeForLinear as fall:
+                rig = dataclasses.replace(rig, _rung=fall.rung)
 
     @staticmethod
     def _as_played(drive, gain, limit):
@@ -412,7 +408,8 @@ class VirtualRig(KeepsDerived):
         if self.path.delay < 0:
             raise ModelError("drive.delay", f"a rig cannot play its drive early: the delay must not be negative, "
                                             f"got {self.path.delay!r} s")
-        from .linear_mechanics import LINEAR_ERROR_LIMIT, STROKE_MARGIN, linearisation_error
+        from .linear_mechanics import AUTO_LADDER, LINEAR_ERROR_LIMIT, STROKE_MARGIN, linearisation_error
+        kind = AUTO_LADDER[self._rung] if self.fidelity == "auto" else self.fidelity
         from .sampled_rig import discretised
         state, carry, runs, sampled = np.zeros(12), compiled.FixedStepState(), None, None
         if self.machine.max_stroke is not None:     # hardware's end stops, END_STOP_STIFFNESS times the membranes
@@ -434,9 +431,10 @@ class VirtualRig(KeepsDerived):
                 runs = analog.start(), digital.start()
                 t0, lag = float(time[0]), self._fine_delay(dt)
                 keep_before = SPLINE_HALO + int(np.ceil(self.path.delay / dt)) + 2
-                if self.fidelity != "nonlinear":      # a held drive's delay as the fine steps play it
+                if kind != "nonlinear":      # a held drive's delay as the fine steps play it
                     late = lag * dt / m if held else self.path.delay
-                    sampled = discretised(self.machine, analog, self.plate, dt, late, self._chain_key())
+                    sampled = discretised(self.machine, analog, self.plate, dt, late, self._chain_key(),
+                                          second_order=kind == "second-order")
             drive, saturated = self._as_played(drive, gain, limit)
             if sampled is not None:     # the linear rig at the drive rate: no fine steps at all
                 if not held:            # the spline through the samples, the block's and their neighbours'
@@ -453,16 +451,16 @@ class VirtualRig(KeepsDerived):
                     if self.output_matrix is not None:
                         measured = measured @ self.output_matrix.T
                 error = linearisation_error(sampled.largest_translation, sampled.largest_rotation,
-                                            self.machine.nominal_leg_lengths)
+                                            self.machine.nominal_leg_lengths, order=1 + (kind == "second-order"))
                 stops = (self.machine.max_stroke is not None
                          and sampled.largest_stroke > STROKE_MARGIN * self.machine.max_stroke)
                 if stops or (self.fidelity == "auto" and error > LINEAR_ERROR_LIMIT):
                     if self.fidelity == "auto":
-                        raise TooLargeForLinear
+                        raise TooLargeForLinear(AUTO_LADDER.index("nonlinear") if stops else self._rung + 1)
                     raise ModelError("measurement.fidelity", "the linear machine's legs reach their end stops "
                                                              "(max_stroke): play this drive with the nonlinear one")
                 yield RigRun(time, measured, None if self.plate is None else channels, saturated,
-                             digital.latency_samples, fidelity="linear", linearisation_error=error)
+                             digital.latency_samples, fidelity=kind, linearisation_error=error)
                 start = float(time[-1])
                 continue
             first = time[0] if start is None else start
@@ -475,7 +473,7 @@ class VirtualRig(KeepsDerived):
                 signal_ = HeldDrive(fine, forces)
             else:               # the spline through the samples, the block's and their neighbours', read late
                 ahead_t, ahead_d = self._ahead(following, gain, limit)
-                signal_ = _DelayedSpline(np.concatenate([history_t, time, ahead_t]),
+                signal_ = DelayedSpline(np.concatenate([history_t, time, ahead_t]),
                                          np.concatenate([history_d, drive, ahead_d]), self.path.delay)
             new = slice(0, None) if start is None else slice(1, None)     # a later block's first was the last
             contacts = int(carry.contact[0])

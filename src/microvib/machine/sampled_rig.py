@@ -42,6 +42,7 @@ from .._threads import one_blas_thread
 
 from ..mechanics.kinematics import leg_jacobian
 from ..mechanics.lti import modal_recursion
+from ..mechanics.second_order import Residual
 from ..mechanics.small_motion import state_space
 from .measurement import _cascade
 
@@ -51,14 +52,16 @@ CHUNK = 4096
 POSE_EVERY = 4
 
 
-def discretised(machine, analog, plate, step: float, delay: float, chain_key) -> "SampledRig":
+def discretised(machine, analog, plate, step: float, delay: float, chain_key,
+                second_order: bool = False) -> "SampledRig":
     """:class:`SampledRig` of ``machine`` behind ``analog`` and ``plate`` (None: the ideal transducer), started from
-    rest. The discretisation is kept with the machine, by the chain's values (``chain_key``), the step and the
-    delay: the plays of a campaign, each rig with its own noise seed, share it."""
+    rest. The discretisation is kept with the machine, by the chain's values (``chain_key``), the step, the
+    delay and the order: the plays of a campaign, each rig with its own noise seed, share it."""
     def compute():
         P = np.eye(6) if plate is None else plate.channels_from_wrench(np.eye(6)).T
-        return plate, SampledRig(machine, analog, P, step, delay)      # the plate held: its id is in the key
-    return machine.derived(("sampled_rig", chain_key, float(step), float(delay)), compute)[1].started()
+        return plate, SampledRig(machine, analog, P, step, delay, second_order)   # the plate held: its id is keyed
+    key = ("sampled_rig", chain_key, float(step), float(delay), bool(second_order))
+    return machine.derived(key, compute)[1].started()
 
 
 class SampledRig:
@@ -75,9 +78,13 @@ class SampledRig:
         Drive sample interval ``h`` [s].
     delay : float
         The drive path's delay [s], as the rig plays it (rounded to its fine step).
+    second_order : bool
+        Add the second-order correction (:mod:`~microvib.mechanics.second_order`): the same system driven by the
+        linear motion's residual, read at the samples and taken as linear between them (first-order hold).
     """
 
-    def __init__(self, machine, analog, channels_from_wrench, step: float, delay: float):
+    def __init__(self, machine, analog, channels_from_wrench, step: float, delay: float,
+                 second_order: bool = False):
         A_m, B_m, C_m, D_m = state_space(machine)
         P = np.asarray(channels_from_wrench, dtype=float)
         k, n_m = P.shape[0], A_m.shape[0]
@@ -89,10 +96,14 @@ class SampledRig:
         C = np.zeros((k, n))                    # analog channels from the state
         Dflat = np.zeros((k, 6))                # a flat channel's feedthrough (read just before the sample)
         A[:n_m, :n_m], B[:n_m] = A_m, B_m
+        self.residual = Residual(machine) if second_order else None
+        B_r, D_r = Residual(machine).inputs if second_order else (np.zeros((n_m, 0)), np.zeros((6, 0)))
+        Bres, Dres = np.zeros((n, B_r.shape[1])), np.zeros((k, B_r.shape[1]))    # the residual's, likewise
+        Bres[:n_m] = B_r
         offsets, at = [], n_m
         for c, b in enumerate(blocks):
             if b is None:
-                C[c, :n_m], Dflat[c] = P[c] @ C_m, P[c] @ D_m
+                C[c, :n_m], Dflat[c], Dres[c] = P[c] @ C_m, P[c] @ D_m, P[c] @ D_r
                 offsets.append(None)
                 continue
             Ac, Bc, Cc = b
@@ -100,6 +111,7 @@ class SampledRig:
             A[at:at + m, at:at + m] = Ac
             A[at:at + m, :n_m] = np.outer(Bc, P[c] @ C_m)
             B[at:at + m] = np.outer(Bc, P[c] @ D_m)
+            Bres[at:at + m] = np.outer(Bc, P[c] @ D_r)
             C[c, at:at + m] = Cc
             offsets.append((at, m))
             at += m
@@ -113,6 +125,7 @@ class SampledRig:
         upper, real = mu.imag > 1e-9 * scale, np.abs(mu.imag) <= 1e-9 * scale
         keep = upper | real
         weight = np.where(upper, 2.0, 1.0)[keep]
+        VBres = np.linalg.solve(V, Bres)[keep]
         mu, VB, V = mu[keep], VB[keep], V[:, keep]
         e_rest = np.exp(mu * (step - frac))
         self.poles = np.exp(mu * step)
@@ -123,6 +136,14 @@ class SampledRig:
         self.output = (C @ V) * weight[None, :]
         self.flat = Dflat
         self.pose = V[:6] * weight[None, :]     # the pose x, for the strokes and the linearisation's error
+        # the residual r_k, linear between samples: z_k+1 = Phi z_k + (Phi G_b + G_a) r_k, the state z_k + G_b r_k
+        ramp = _power_integrals(mu, step, orders=2)
+        after = ramp[:, 1] / step                                             # G_b: int e^(mu (h - s)) s / h ds
+        self._machine_states = V[:n_m] * weight[None, :]
+        self._res_step = split_complex(((self.poles * after + ramp[:, 0] - after)[:, None] * VBres))
+        self._res_now = split_complex(after[:, None] * VBres)
+        self._res_flat = Dres
+        self._zeta = np.zeros(self.poles.size, dtype=complex)
         self.whole_delay = whole
         self._J = leg_jacobian(machine, np.zeros(6))[0]
         self._xi = np.zeros(self.poles.size, dtype=complex)
@@ -140,7 +161,7 @@ class SampledRig:
         """This discretisation from rest, as a run of its own: the modes' states, the delay line and the largest
         motion seen start again at zero (the matrices, which never change, are shared)."""
         run = copy.copy(self)
-        run._xi, run._history = np.zeros_like(self._xi), np.zeros_like(self._history)
+        run._xi, run._history, run._zeta = np.zeros_like(self._xi), np.zeros_like(self._history), np.zeros_like(self._zeta)
         run.largest_translation = run.largest_rotation = run.largest_stroke = 0.0
         return run
 
@@ -174,6 +195,8 @@ class SampledRig:
                 self._xi = self.poles * xi[:, -1] + forcing[:, -1]
                 self._track((self.pose @ xi[:, ::POSE_EVERY]).real.T)
                 out[lo:hi] = (self.output @ xi).real.T + at_sample[lo:hi] @ self.flat.T
+                if self.residual is not None:
+                    out[lo:hi] += self._correction(xi, at_sample[lo:hi])
         return out
 
     @staticmethod
@@ -220,13 +243,39 @@ class SampledRig:
         xi = modal_recursion(self.poles, forcing, self._xi)
         self._xi = self.poles * xi[:, -1] + forcing[:, -1]
         self._track((self.pose @ xi[:, ::POSE_EVERY]).real.T)
-        return (self.output @ xi).real.T + before @ self.flat.T
+        out = (self.output @ xi).real.T + before @ self.flat.T
+        if self.residual is not None:     # the drive just after each sample: the delayed one until t_k + delta
+            out += self._correction(xi, before if self.fraction > 0 else now)
+        return out
+
+    def _correction(self, xi, drive):
+        """The second-order correction (m, k) of the channels at the samples whose linear modal states are ``xi``
+        (modes, m) under ``drive`` (m, 6) just after them; its own state carried to the next chunk."""
+        residual = self.residual((self._machine_states @ xi).real.T, drive).T        # (n + 6, m)
+        forcing = _complex_product(self._res_step, residual)
+        zeta = modal_recursion(self.poles, forcing, self._zeta)
+        self._zeta = self.poles * zeta[:, -1] + forcing[:, -1]
+        zeta += _complex_product(self._res_now, residual)
+        return (self.output @ zeta).real.T + residual.T @ self._res_flat.T
 
     def _track(self, pose):
         if pose.size:
             self.largest_translation = max(self.largest_translation, float(np.max(np.abs(pose[:, :3]))))
             self.largest_rotation = max(self.largest_rotation, float(np.max(np.abs(pose[:, 3:]))))
             self.largest_stroke = max(self.largest_stroke, float(np.max(np.abs(pose @ self._J.T))))
+
+
+def split_complex(a):
+    """``(a.real, a.imag)``, each contiguous (for real products, :func:`_complex_product`)."""
+    return np.ascontiguousarray(a.real), np.ascontiguousarray(a.imag)
+
+
+def _complex_product(gain, real):
+    """``(gain_real + i gain_imag) @ real`` for a real right-hand side."""
+    out = np.empty((gain[0].shape[0], real.shape[1]), dtype=complex)
+    np.matmul(gain[0], real, out=out.real)
+    np.matmul(gain[1], real, out=out.imag)
+    return out
 
 
 _FACTORIAL = np.array([1.0, 1.0, 2.0, 6.0, 24.0, 120.0])

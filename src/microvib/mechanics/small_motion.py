@@ -126,8 +126,27 @@ def state_space(model: Simulator) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     """
     M, Cd, K, J = _small_motion_matrices(model)
     Theta = _wrench_matrix(model)
-    coils = model.actuators
     n = 6
+    Fu, Fi, Iu, Ii, Iv = _force_and_current_maps(model, J)
+    c = Fi.shape[1]
+    Minv = np.linalg.inv(M)
+    # x'' = M^-1 (J^T (Fi i + Fu u) - C x' - K x)
+    acc_x, acc_v = -Minv @ K, -Minv @ Cd
+    acc_i, acc_u = Minv @ J.T @ Fi, Minv @ J.T @ Fu
+    A = np.zeros((2 * n + c, 2 * n + c))
+    A[:n, n:2 * n] = np.eye(n)
+    A[n:2 * n, :n], A[n:2 * n, n:2 * n], A[n:2 * n, 2 * n:] = acc_x, acc_v, acc_i
+    A[2 * n:, n:2 * n], A[2 * n:, 2 * n:] = Iv, Ii
+    B = np.zeros((2 * n + c, 6))
+    B[n:2 * n], B[2 * n:] = acc_u, Iu
+    C = Theta @ np.concatenate([acc_x, acc_v, acc_i], axis=1)
+    return A, B, C, Theta @ acc_u
+
+
+def _force_and_current_maps(model: Simulator, J):
+    """The leg force ``F = Fu u + Fi i`` from the command ``u`` and the coils' current states ``i``, and the
+    currents' own equation ``i' = Iu u + Ii i + Iv x'`` (see :func:`state_space`)."""
+    coils = model.actuators
     Fu = np.zeros((6, 6))                 # force from the command
     Fi = np.zeros((6, 0))                 # force from the current states
     Iv, Iu, Ii = np.zeros((0, 6)), np.zeros((0, 6)), np.zeros((0, 0))
@@ -143,16 +162,21 @@ def state_space(model: Simulator) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
         Kf, R, L, G = coils.force_constant, coils.resistance, coils.inductance, coils.amplifier_gain
         Fi = np.diag(Kf)                  # a voltage amplifier's coils have inductance (Actuators checks)
         Iu, Ii, Iv = np.diag(G / L), -np.diag(R / L), -(Kf / L)[:, None] * J
-    c = Fi.shape[1]
-    Minv = np.linalg.inv(M)
-    # x'' = M^-1 (J^T (Fi i + Fu u) - C x' - K x)
-    acc_x, acc_v = -Minv @ K, -Minv @ Cd
-    acc_i, acc_u = Minv @ J.T @ Fi, Minv @ J.T @ Fu
-    A = np.zeros((2 * n + c, 2 * n + c))
-    A[:n, n:2 * n] = np.eye(n)
-    A[n:2 * n, :n], A[n:2 * n, n:2 * n], A[n:2 * n, 2 * n:] = acc_x, acc_v, acc_i
-    A[2 * n:, n:2 * n], A[2 * n:, 2 * n:] = Iv, Ii
-    B = np.zeros((2 * n + c, 6))
-    B[n:2 * n], B[2 * n:] = acc_u, Iu
-    C = Theta @ np.concatenate([acc_x, acc_v, acc_i], axis=1)
-    return A, B, C, Theta @ acc_u
+    return Fu, Fi, Iu, Ii, Iv
+
+
+def leg_force_map(model: Simulator) -> tuple[np.ndarray, np.ndarray]:
+    """``(Fu, Fi)``: the leg forces ``F = Fu u + Fi i`` (6,) of :func:`state_space` from its drive ``u`` and its
+    current states ``i`` (none, ``Fi`` of shape (6, 0), where the coils' currents are not states)."""
+    return _force_and_current_maps(model, _small_motion_matrices(model)[3])[:2]
+
+
+def force_input(model: Simulator) -> tuple[np.ndarray, np.ndarray]:
+    """What a leg force adds, in :func:`state_space`'s terms: its columns ``B_F`` (states per newton) and ``D_F``
+    (wrench per newton), ``x'' = M^-1 J^T F`` and the wrench ``Theta M^-1 J^T F`` (eqs. 43, 48, 68)."""
+    M, _, _, J = _small_motion_matrices(model)
+    n_states = 12 + leg_force_map(model)[1].shape[1]
+    per_force = np.linalg.solve(M, J.T)
+    B_F = np.zeros((n_states, 6))
+    B_F[6:12] = per_force
+    return B_F, _wrench_matrix(model) @ per_force
