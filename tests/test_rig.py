@@ -298,8 +298,8 @@ def test_a_leg_driven_past_its_stroke_hits_its_end_stop_and_the_wrench_shows_it(
     drive = np.zeros((time.size, 6))
     drive[:, 0] = push
     stopped = VirtualRig(paper_model.replace(max_stroke=stop))
-    free = VirtualRig(paper_model)
-    a, b = stopped.run(time, drive), free.run(time, drive)
+    free = VirtualRig(paper_model, fidelity="nonlinear")     # the same integrator as the stopped one's (auto
+    a, b = stopped.run(time, drive), free.run(time, drive)   # would play this stop-less motion second-order)
     assert a.end_stop_steps > 0 and b.end_stop_steps == 0
     motion = simulate(paper_model.replace(max_stroke=stop), DriveSignal(time, drive), time)
     free_stroke = leg_motion(paper_model, motion.pose, motion.twist)[0][:, 0]
@@ -317,6 +317,6 @@ def test_a_leg_driven_past_its_stroke_hits_its_end_stop_and_the_wrench_shows_it(
     state = integrate_fixed_step(paper_model, np.zeros(12), forces, 1 / (4 * fs), 4, carry=carry)[0]
     held = leg_motion(paper_model, state[:, :6], state[:, 6:])[0][:, 0]
     assert stop < held.max() < 1.01 * stop                         # on the stop (measured 0.32 % past it)
-    within = VirtualRig(paper_model.replace(max_stroke=10 * stop))
+    within = VirtualRig(paper_model.replace(max_stroke=10 * stop), fidelity="nonlinear")
     c = within.run(time, drive)
     assert c.end_stop_steps == 0 and np.array_equal(c.measured, b.measured)
