@@ -140,8 +140,8 @@ class SampledRig:
         ramp = _power_integrals(mu, step, orders=2)
         after = ramp[:, 1] / step                                             # G_b: int e^(mu (h - s)) s / h ds
         self._machine_states = V[:n_m] * weight[None, :]
-        self._res_step = split_complex(((self.poles * after + ramp[:, 0] - after)[:, None] * VBres))
-        self._res_now = split_complex(after[:, None] * VBres)
+        self._res_modal = split_complex(VBres)
+        self._res_step, self._res_now = self.poles * after + ramp[:, 0] - after, after
         self._res_flat = Dres
         self._zeta = np.zeros(self.poles.size, dtype=complex)
         self.whole_delay = whole
@@ -252,10 +252,11 @@ class SampledRig:
         """The second-order correction (m, k) of the channels at the samples whose linear modal states are ``xi``
         (modes, m) under ``drive`` (m, 6) just after them; its own state carried to the next chunk."""
         residual = self.residual((self._machine_states @ xi).real.T, drive).T        # (n + 6, m)
-        forcing = _complex_product(self._res_step, residual)
+        modal = _complex_product(self._res_modal, residual)
+        forcing = self._res_step[:, None] * modal
         zeta = modal_recursion(self.poles, forcing, self._zeta)
         self._zeta = self.poles * zeta[:, -1] + forcing[:, -1]
-        zeta += _complex_product(self._res_now, residual)
+        zeta += self._res_now[:, None] * modal
         return (self.output @ zeta).real.T + residual.T @ self._res_flat.T
 
     def _track(self, pose):

@@ -138,11 +138,19 @@ def twist_from_pose_rates(pose, pose_rate, pose_accel=None):
 
 
 def pose_rate_from_twist(pose, twist) -> np.ndarray:
-    """``dq/dt`` from the twist (inverse of :func:`twist_from_pose_rates`), shape (n, 6)."""
+    """``dq/dt`` from the twist (inverse of :func:`twist_from_pose_rates`), shape (n, 6).
+
+    ``E [gamma', beta', alpha'] = omega`` solved in closed form (:func:`angle_rate_matrix`'s first row and
+    column): ``gamma' = (cos a wx + sin a wy) / cos b``, ``beta' = -sin a wx + cos a wy``,
+    ``alpha' = wz + gamma' sin b``, as the compiled kernels do."""
     pose = as_samples(pose, 6, "pose")
     twist = as_samples(twist, 6, "twist")
-    E = angle_rate_matrix(pose[:, 3:])
-    return np.concatenate([twist[:, :3], np.linalg.solve(E, twist[:, 3:, None])[..., 0]], axis=1)
+    b, a = pose[:, 4], pose[:, 5]
+    cb, sb, ca, sa = np.cos(b), np.sin(b), np.cos(a), np.sin(a)
+    wx, wy, wz = twist[:, 3], twist[:, 4], twist[:, 5]
+    gamma_rate = (ca * wx + sa * wy) / cb
+    return np.concatenate([twist[:, :3], np.stack([gamma_rate, -sa * wx + ca * wy, wz + gamma_rate * sb],
+                                                   axis=1)], axis=1)
 
 
 @dataclass(frozen=True)
