@@ -156,6 +156,34 @@ def test_rig_run_command_gives_the_same_bytes_for_the_same_inputs(tmp_path):
     assert summary["max_difference_pct"] > 0.5            # the machine is not its model: open loop is off
 
 
+def test_rig_run_fidelity_is_told_kept_and_checked(tmp_path):
+    """``--fidelity`` (and the file's ``fidelity``): the machine played and its estimated error in the message
+    and the sidecar; the second-order machine's estimate the square of the linear one's; a bad value named."""
+    from importlib import resources
+    rig = resources.files("microvib.data").joinpath("example_rig.toml")
+    runner = CliRunner()
+    drive = tmp_path / "d.npy"
+    assert runner.invoke(app, ["plan", "--duration", "0.2", "--ramp", "0.05", "--out", str(drive)]).exit_code == 0
+    errors = {}
+    for fidelity, told in (("linear", "linear about its pose ("), ("second-order", "second-order correction"),
+                           ("nonlinear", "nonlinear (the full dynamics)")):
+        r = runner.invoke(app, ["rig", "run", "--rig", str(rig), "--drive", str(drive), "--out",
+                                str(tmp_path / f"{fidelity}.csv"), "--fidelity", fidelity])
+        assert r.exit_code == 0 and told in r.output, r.output
+        meta = json.loads((tmp_path / f"{fidelity}.json").read_text())
+        assert meta["fidelity"] == fidelity
+        errors[fidelity] = meta["linearisation_error"]
+    assert errors["nonlinear"] is None and errors["second-order"] == pytest.approx(errors["linear"] ** 2)
+    r = runner.invoke(app, ["rig", "run", "--rig", str(rig), "--drive", str(drive), "--out",
+                            str(tmp_path / "x.csv"), "--fidelity", "quadratic"])
+    assert r.exit_code != 0 and "--fidelity" in r.output and "second-order" in r.output
+    assert not (tmp_path / "x.csv").exists()
+    bad = tmp_path / "rig.toml"
+    bad.write_text(rig.read_text().replace('[measurement]\n', '[measurement]\nfidelity = "fast"\n'))
+    r = runner.invoke(app, ["rig", "run", "--rig", str(bad), "--drive", str(drive), "--out", str(tmp_path / "y.csv")])
+    assert r.exit_code != 0 and "measurement.fidelity" in r.output
+
+
 @pytest.mark.parametrize("edit,field", [('kind = "plate"', "measurement.plate"), ("noise = 1.0", "measurement.noise"),
                                         ("anti_alias_hz = -5.0", "measurement.anti_alias_hz"),
                                         ("sensitivity = [0.1, 0.2]", "measurement.sensitivity")])

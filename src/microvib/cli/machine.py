@@ -149,7 +149,8 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
                  f"steps ({stops * step / rig.oversampling * 1e3:.3g} ms): the wrench shows the impacts")
     typer.echo(f"wrote {out}: {reader.rows} samples{note}; machine played "
                + ("nonlinear (the full dynamics)" if played == "nonlinear" else
-                  f"{played} about its pose (estimated error {error:.2g} of the signal)"))
+                  "linear about its pose" + (" with its second-order correction" if played == "second-order" else "")
+                  + f" (estimated error {error:.2g} of the signal)"))
     if step is not None and rig.anti_alias_hz is not None and rig.anti_alias_hz >= 0.5 / step:
         typer.echo(f"warning: the record aliases: the chain's anti-alias filter ({rig.anti_alias_hz:g} Hz) lies at "
                    f"or above the Nyquist frequency of the drive's rate ({0.5 / step:g} Hz), so what the wrench "
