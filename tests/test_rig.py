@@ -158,7 +158,7 @@ def test_rig_run_command_gives_the_same_bytes_for_the_same_inputs(tmp_path):
 
 def test_rig_run_fidelity_is_told_kept_and_checked(tmp_path):
     """``--fidelity`` (and the file's ``fidelity``): the machine played and its estimated error in the message
-    and the sidecar; the second-order machine's estimate the square of the linear one's; a bad value named."""
+    and the sidecar; the second-order machine's estimate far under the linear one's; a bad value named."""
     from importlib import resources
     rig = resources.files("microvib.data").joinpath("example_rig.toml")
     runner = CliRunner()
@@ -173,7 +173,7 @@ def test_rig_run_fidelity_is_told_kept_and_checked(tmp_path):
         meta = json.loads((tmp_path / f"{fidelity}.json").read_text())
         assert meta["fidelity"] == fidelity
         errors[fidelity] = meta["linearisation_error"]
-    assert errors["nonlinear"] is None and errors["second-order"] == pytest.approx(errors["linear"] ** 2)
+    assert errors["nonlinear"] is None and 0 < errors["second-order"] < 1e-3 * errors["linear"]
     r = runner.invoke(app, ["rig", "run", "--rig", str(rig), "--drive", str(drive), "--out",
                             str(tmp_path / "x.csv"), "--fidelity", "quadratic"])
     assert r.exit_code != 0 and "--fidelity" in r.output and "second-order" in r.output

@@ -54,7 +54,11 @@ def test_fast_path_is_the_nonlinear_rig_on_table4(table4, hold, delay):
     if hold == "zoh":
         assert np.max(_relative(slow.measured, second.measured)) < 0.3 * np.max(_relative(slow.measured,
                                                                                            fast.measured))
-    assert second.linearisation_error == pytest.approx(fast.linearisation_error**2)
+    # its estimate: the linear one's times the correction's measured size (the plate's channels: the noise, the
+    # same in both plays, cancels), both far under the nonlinear rig's own integration here
+    rms = lambda a: np.sqrt(np.mean(a**2, axis=0))      # noqa: E731
+    correction = np.max(rms(second.raw - fast.raw)) / np.max(rms(second.raw))
+    assert 0.8 < second.linearisation_error / (fast.linearisation_error * correction) < 1.25
     auto = dataclasses.replace(rig, fidelity="auto").run(t, f)
     assert auto.fidelity == "linear"
 
@@ -84,9 +88,8 @@ def test_second_order_path_is_the_nonlinear_rig_on_a_run_up_through_the_modes_an
     """A wheel's run-up through the suspension modes (1.7-40 Hz in 8 s), the largest motion of the shipped
     targets. The linear machine is off the nonlinear one by 1.0e-3 RMS on Fz (its second-order terms), as its
     own estimate says (8.1e-4); with the second-order correction by 2.0e-6 held and 9.7e-6 smooth (the
-    nonlinear rig's own fine chain there), within the square of that estimate's order (6.6e-7, the third-order
-    terms, beside the nonlinear rig's integration). ``auto`` finds the linear estimate over its limit and plays
-    the second-order machine: the same bytes."""
+    nonlinear rig's own fine chain there). ``auto`` finds the linear estimate over its limit and plays the
+    second-order machine: the same bytes."""
     design = load_model()
     target = read_target(DATA / "run_up_through_modes.toml", design.simulator.mount_point)
     plan = plan_exact(design.simulator, target, sample_rate=10_000.0, duration=8.0, ramp=0.1)
@@ -98,7 +101,11 @@ def test_second_order_path_is_the_nonlinear_rig_on_a_run_up_through_the_modes_an
     assert 0.5 < fast.linearisation_error / linear_difference < 2.0
     assert np.max(_relative(slow.measured, second.measured)) < 2e-5
     assert np.max(_relative(slow.measured, second.measured)) < 0.02 * linear_difference
-    assert second.linearisation_error == pytest.approx(fast.linearisation_error**2)
+    # its estimate (the linear one's times the correction's measured size, 3.9e-7) reads low against the 2.0e-6
+    # measured held, in which the nonlinear rig's own integration (about 1e-6 at any amplitude) is, and the
+    # 9.7e-6 smooth, the nonlinear rig's fine chain
+    ratio = second.linearisation_error / np.max(_relative(slow.measured, second.measured))
+    assert (0.1 if hold == "zoh" else 0.01) < ratio < 1.0
     assert auto.fidelity == "second-order"
     np.testing.assert_array_equal(auto.measured, second.measured)
 

@@ -94,8 +94,8 @@ def test_on_an_ideal_transducer_at_low_frequency_both_estimates_run_low():
     """The paper's simulator on an ideal transducer (the wrench itself, no plate, no chain) playing the run-up
     through its suspension modes: there the wrench is small beside the springs' second-order force, and the
     linear machine is off by several times its own estimate (measured 7.0e-3 against 9e-4); the second-order
-    one by 1.4e-5 (its estimate says 8e-7): still within the automatic choice's 1e-4, but the estimates are
-    a guide to the order, not bounds."""
+    one by 1.4e-5, its estimate (the linear one's times the correction's measured size) 6.3e-6: within the
+    automatic choice's 1e-4, but the estimates are a guide to the order, not bounds."""
     model = load_model().simulator
     target = read_target(DATA / "run_up_through_modes.toml", model.mount_point)
     plan = plan_exact(model, target, sample_rate=10_000.0, duration=8.0, ramp=0.1)
@@ -107,3 +107,4 @@ def test_on_an_ideal_transducer_at_low_frequency_both_estimates_run_low():
     second_difference = np.max(_relative(second.measured, slow.measured))
     assert linear_difference > 3 * fast.linearisation_error
     assert second_difference < 1e-4 and second_difference < 1e-2 * linear_difference
+    assert 0.2 < second.linearisation_error / second_difference < 1.0

@@ -6,7 +6,8 @@ to about ``|x| / L`` of the signal: what linearising leaves out (the change of t
 with the pose, the velocity terms) is second order in the motion. :func:`linearisation_error` estimates its
 relative size from the largest excursion; the end stops, which the linear system cannot hit, are checked by the
 leg strokes ``J x``. The fast path itself is :mod:`~microvib.machine.sampled_rig`. Its second-order correction
-(:mod:`~microvib.mechanics.second_order`) leaves out the third-order terms, of the square of that size.
+(:mod:`~microvib.mechanics.second_order`) leaves out the third-order terms: that size times the correction's
+own, measured as it is made.
 
 The rig's automatic choice tries the fidelities of :data:`AUTO_LADDER` in turn: the linear machine, the same
 with its second-order correction (about three times its cost, still some 40 times real time on a run-up), the
@@ -27,11 +28,13 @@ AUTO_LADDER = ("linear", "second-order", "nonlinear")
 STROKE_MARGIN = 0.9
 
 
-def linearisation_error(translation: float, rotation: float, leg_lengths, order: int = 1) -> float:
+def linearisation_error(translation: float, rotation: float, leg_lengths, correction: float | None = None) -> float:
     """Relative size of what linearising about the pose leaves out: ``translation / min(L) + rotation`` [-],
-    from the largest translation [m] and rotation [rad] of the platform; its square with the second-order
-    correction (``order=2``)."""
-    return float(translation / np.min(leg_lengths) + rotation) ** order
+    from the largest translation [m] and rotation [rad] of the platform. With the second-order correction,
+    whose measured relative size is ``correction`` (the linear machine's own error on the drive), what is left
+    is the third-order terms: that size times the first."""
+    first = float(translation / np.min(leg_lengths) + rotation)
+    return first if correction is None else first * float(correction)
 
 
 def check_fidelity(value, field: str, error):

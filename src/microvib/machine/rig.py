@@ -451,7 +451,8 @@ class VirtualRig(KeepsDerived):
                     if self.output_matrix is not None:
                         measured = measured @ self.output_matrix.T
                 error = linearisation_error(sampled.largest_translation, sampled.largest_rotation,
-                                            self.machine.nominal_leg_lengths, order=1 + (kind == "second-order"))
+                                            self.machine.nominal_leg_lengths,
+                                            sampled.correction_size if kind == "second-order" else None)
                 stops = (self.machine.max_stroke is not None
                          and sampled.largest_stroke > STROKE_MARGIN * self.machine.max_stroke)
                 if stops or (self.fidelity == "auto" and error > LINEAR_ERROR_LIMIT):

@@ -149,6 +149,8 @@ class SampledRig:
         self._xi = np.zeros(self.poles.size, dtype=complex)
         self._history = np.zeros((whole + 1, 6))   # u_(k-d-1) .. u_(k-1) before this block's first sample
         self.largest_translation = self.largest_rotation = self.largest_stroke = 0.0
+        self._squares = np.zeros((2, k))        # the correction's and the channels' sums of squares
+        self._kinds = [slice(0, 3), slice(3, 6)] if k == 6 else [slice(0, k)]     # the wrench's, or one kind
         # the smooth DAC: on each sub-interval the spline's Taylor coefficients a_j, j = 0..5, weigh
         # int_0^L e^(mu (L - s)) s^j ds (then carried to the interval's end)
         first, second = _power_integrals(mu, frac), _power_integrals(mu, step - frac)     # (modes, 6) each
@@ -163,6 +165,7 @@ class SampledRig:
         run = copy.copy(self)
         run._xi, run._history, run._zeta = np.zeros_like(self._xi), np.zeros_like(self._history), np.zeros_like(self._zeta)
         run.largest_translation = run.largest_rotation = run.largest_stroke = 0.0
+        run._squares = np.zeros_like(self._squares)
         return run
 
     def run_smooth(self, time, spline):
@@ -196,7 +199,7 @@ class SampledRig:
                 self._track((self.pose @ xi[:, ::POSE_EVERY]).real.T)
                 out[lo:hi] = (self.output @ xi).real.T + at_sample[lo:hi] @ self.flat.T
                 if self.residual is not None:
-                    out[lo:hi] += self._correction(xi, at_sample[lo:hi])
+                    out[lo:hi] += self._correction(xi, at_sample[lo:hi], out[lo:hi])
         return out
 
     @staticmethod
@@ -245,19 +248,31 @@ class SampledRig:
         self._track((self.pose @ xi[:, ::POSE_EVERY]).real.T)
         out = (self.output @ xi).real.T + before @ self.flat.T
         if self.residual is not None:     # the drive just after each sample: the delayed one until t_k + delta
-            out += self._correction(xi, before if self.fraction > 0 else now)
+            out += self._correction(xi, before if self.fraction > 0 else now, out)
         return out
 
-    def _correction(self, xi, drive):
+    @property
+    def correction_size(self) -> float:
+        """The second-order correction's size so far: its largest channel's RMS over the largest RMS of the
+        channels of its kind (forces, moments; a plate's channels are one kind), the linear machine's own error
+        on this drive measured."""
+        ratios = [np.sqrt(self._squares[0, kind].max() / max(self._squares[1, kind].max(), 1e-300))
+                  for kind in self._kinds]
+        return float(max(ratios))
+
+    def _correction(self, xi, drive, linear):
         """The second-order correction (m, k) of the channels at the samples whose linear modal states are ``xi``
-        (modes, m) under ``drive`` (m, 6) just after them; its own state carried to the next chunk."""
+        (modes, m) under ``drive`` (m, 6) just after them, ``linear`` (m, k) their linear values; its own state
+        carried to the next chunk, its size and the channels' kept (:attr:`correction_size`)."""
         residual = self.residual((self._machine_states @ xi).real.T, drive).T        # (n + 6, m)
         modal = _complex_product(self._res_modal, residual)
         forcing = self._res_step[:, None] * modal
         zeta = modal_recursion(self.poles, forcing, self._zeta)
         self._zeta = self.poles * zeta[:, -1] + forcing[:, -1]
         zeta += self._res_now[:, None] * modal
-        return (self.output @ zeta).real.T + residual.T @ self._res_flat.T
+        correction = (self.output @ zeta).real.T + residual.T @ self._res_flat.T
+        self._squares += (np.sum(correction**2, axis=0), np.sum((linear + correction) ** 2, axis=0))
+        return correction
 
     def _track(self, pose):
         if pose.size:

@@ -11,7 +11,8 @@ third order in the motion,
 
 so ``y2`` is the same linear system driven by the residual ``(r, e)`` of the linear motion itself: both are
 quadratic in ``y1`` (the change of the Jacobian and the mass matrix with the pose, the velocity terms, the
-angle rates' change with the angles) and the linear motion's error ``|x| / L`` falls to its square.
+angle rates' change with the angles) and what is left is third order: the linear motion's error ``|x| / L`` times
+the correction's own relative size.
 
 The residual is read off one inverse-dynamics pass per sample (eqs. 43, 48 and 68 in their nonlinear form,
 :func:`~microvib.mechanics.compiled.inverse_dynamics_and_wrench`) rather than the forward dynamics' seven: the
