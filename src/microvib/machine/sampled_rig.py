@@ -40,7 +40,6 @@ import numpy as np
 
 from .._threads import one_blas_thread
 
-from ..mechanics.kinematics import leg_jacobian
 from ..mechanics.lti import modal_recursion
 from ..mechanics.second_order import Residual
 from ..mechanics.small_motion import state_space
@@ -145,7 +144,7 @@ class SampledRig:
         self._res_flat = Dres
         self._zeta = np.zeros(self.poles.size, dtype=complex)
         self.whole_delay = whole
-        self._J = leg_jacobian(machine, np.zeros(6))[0]
+        self._J = machine.nominal_leg_jacobian
         self._xi = np.zeros(self.poles.size, dtype=complex)
         self._history = np.zeros((whole + 1, 6))   # u_(k-d-1) .. u_(k-1) before this block's first sample
         self.largest_translation = self.largest_rotation = self.largest_stroke = 0.0

@@ -230,13 +230,13 @@ def mass_matrix(model: Simulator, pose) -> np.ndarray:
 
 def stiffness_matrix(model: Simulator) -> np.ndarray:
     """``K = k J^T J`` at the nominal pose (eq. 43), shape (6, 6)."""
-    J = leg_jacobian(model, np.zeros(6))[0]
+    J = model.nominal_leg_jacobian
     return model.stiffness * J.T @ J
 
 
 def damping_matrix(model: Simulator) -> np.ndarray:
     """``C = c J^T J`` at the nominal pose (eq. 43), shape (6, 6)."""
-    J = leg_jacobian(model, np.zeros(6))[0]
+    J = model.nominal_leg_jacobian
     return model.damping * J.T @ J
 
 

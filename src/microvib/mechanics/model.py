@@ -201,6 +201,17 @@ class Simulator(KeepsDerived):
         return np.linalg.norm(self.nominal_leg_vectors, axis=1)
 
     @property
+    def nominal_leg_jacobian(self) -> np.ndarray:
+        """The leg Jacobian at the nominal pose (eq. 7), shape (6, 6), read-only: computed once per machine
+        (:meth:`~KeepsDerived.derived`), for the validation, the stiffness and damping matrices and the
+        small-motion model alike."""
+        def compute():
+            J = leg_jacobian(self, np.zeros(6))[0]
+            J.setflags(write=False)
+            return J
+        return self.derived("nominal_leg_jacobian", compute)
+
+    @property
     def max_translation(self) -> float:
         """Largest platform translation the model is used for (:data:`MAX_TRANSLATION_FRACTION`). [m]"""
         return MAX_TRANSLATION_FRACTION * float(np.min(self.nominal_leg_lengths))
@@ -325,8 +336,7 @@ def validate(model: Simulator) -> None:
         if value > lengths[shortest]:
             raise ModelError(name, f"centroid distance {value:.6g} m lies beyond the length of leg "
                                               f"{shortest + 1} ({lengths[shortest]:.6g} m)")
-    jac = leg_jacobian(model, np.zeros(6))[0]
-    cond = np.linalg.cond(jac)
+    cond = np.linalg.cond(model.nominal_leg_jacobian)
     if not np.isfinite(cond) or cond > MAX_JACOBIAN_CONDITION:
         raise ModelError("geometry", f"the nominal geometry is singular or badly conditioned: the leg "
                                      f"Jacobian's condition number is {cond:.3g} (limit "

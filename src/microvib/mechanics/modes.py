@@ -133,8 +133,7 @@ def modal_damping_ratios(model: Simulator, modes: Modes, M: np.ndarray) -> np.nd
     The undamped shapes diagonalise ``M`` and ``K`` but not, in general, ``C``; the ratio is the
     first-order (light-damping) estimate, exact for proportional damping.
     """
-    from .kinematics import leg_jacobian
-    J = leg_jacobian(model, np.zeros(6))[0]
+    J = model.nominal_leg_jacobian
     C = J.T @ np.diag(leg_damping(model)) @ J
     phi = modes.mode_shapes
     w = 2 * np.pi * modes.frequencies_hz

@@ -11,7 +11,6 @@ from __future__ import annotations
 import numpy as np
 
 from .dynamics import damping_matrix, mass_matrix, stiffness_matrix, wrench_matrix
-from .kinematics import leg_jacobian
 from .model import Simulator
 
 
@@ -20,7 +19,8 @@ def _small_motion_matrices(model: Simulator):
     per machine (:meth:`~microvib.mechanics.model.KeepsDerived.derived`)."""
     def compute():
         M = mass_matrix(model, np.zeros(6))[0]
-        return _read_only(M, damping_matrix(model), stiffness_matrix(model), leg_jacobian(model, np.zeros(6))[0])
+        return _read_only(M, damping_matrix(model), stiffness_matrix(model),
+                          np.array(model.nominal_leg_jacobian))
     return model.derived("small_motion_matrices", compute)
 
 

@@ -28,7 +28,6 @@ import numpy as np
 
 from ..disturbance.targets import CHANNELS
 from ..errors import MicrovibError, RequestError
-from ..mechanics.kinematics import leg_jacobian
 from ..mechanics.model import Simulator
 from ..mechanics.small_motion import frequency_response, motion_response
 
@@ -91,7 +90,7 @@ def wrench_demand(model: Simulator, frequencies) -> dict:
     f = np.atleast_1d(np.asarray(frequencies, dtype=float))
     G = frequency_response(model, f)                              # leg forces -> wrench (f, 6, 6)
     F = np.linalg.solve(G, np.broadcast_to(np.eye(6), G.shape))   # column a: forces for a unit wrench on axis a
-    J = leg_jacobian(model, np.zeros(6))[0]
+    J = model.nominal_leg_jacobian
     stroke = J @ (motion_response(model, f) @ F)                  # (f, legs, axes)
     out = {"force": F, "stroke": stroke}
     coils = model.actuators
