@@ -8,6 +8,7 @@ from microvib.cli import app
 
 KEYS = ("inverse_dynamics_samples_per_s", "vs_reference_ratio", "vs_mujoco_ratio", "plan_table4_10s_20khz_s",
         "rig_realtime_factor", "rig_linear_realtime_factor", "rig_linear_difference", "rig_run_up_s",
+        "rig_second_order_realtime_factor", "rig_second_order_difference", "rig_linear_estimate",
         "simulate_realtime_factor", "simulate_wrench_error_vs_reference",
         "verify_realtime_factor", "long_run_peak_rss_mib", "long_run_s_per_simulated_s", "campaign_table4_compute_s")
 

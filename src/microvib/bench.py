@@ -258,14 +258,20 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0)
     with resources.as_file(resources.files("microvib.data").joinpath("example_rig.toml")) as rig_path:
         rig = load_rig(rig_path).rig
     import dataclasses
-    nonlinear, linear = (dataclasses.replace(rig, fidelity=f) for f in ("nonlinear", "linear"))
-    for r in (nonlinear, linear):
+    nonlinear, linear, second = (dataclasses.replace(rig, fidelity=f) for f in ("nonlinear", "linear", "second-order"))
+    for r in (nonlinear, linear, second):
         r.run(short.time[:200], short.leg_forces[:200])                        # compiled already: load it
     out["rig_realtime_factor"] = short.duration / _timed(lambda: nonlinear.run(short.time, short.leg_forces))
     out["rig_linear_realtime_factor"] = short.duration / _timed(lambda: linear.run(short.time, short.leg_forces),
                                                                 repeat=3)
-    a, b = nonlinear.run(short.time, short.leg_forces).measured, linear.run(short.time, short.leg_forces).measured
-    out["rig_linear_difference"] = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(a**2)))
+    out["rig_second_order_realtime_factor"] = short.duration / _timed(
+        lambda: second.run(short.time, short.leg_forces), repeat=3)
+    a = nonlinear.run(short.time, short.leg_forces).measured
+    fast = linear.run(short.time, short.leg_forces)
+    out["rig_linear_difference"] = float(np.sqrt(np.mean((a - fast.measured) ** 2)) / np.sqrt(np.mean(a**2)))
+    out["rig_linear_estimate"] = fast.linearisation_error
+    b = second.run(short.time, short.leg_forces).measured
+    out["rig_second_order_difference"] = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(a**2)))
     out["rig_oversampling"] = rig.oversampling
     progress("virtual rig: a run-up through the suspension modes (8 s at 10 kHz) at each fidelity ...")
     out.update(_run_up_fidelities(model, rig, max(8.0 * scale, 0.5)))
@@ -352,7 +358,11 @@ def format_benchmarks(r: dict) -> str:
     rtf = r["rig_linear_realtime_factor"]
     lines.append(f"virtual rig, linear fast path (machine and chain exact at the drive rate): real-time factor "
                  f"{rtf:.1f} (goal >= 50: {verdict(rtf >= 50)}; moonshot 200), {rtf / r['rig_realtime_factor']:.0f}x "
-                 f"the nonlinear rig; measured wrench within {r['rig_linear_difference']:.1e} RMS of it")
+                 f"the nonlinear rig; measured wrench within {r['rig_linear_difference']:.1e} RMS of it (its "
+                 f"estimate {r['rig_linear_estimate']:.1e}: this drive's 10 ms ramps move the platform far more than "
+                 f"a 0.1 s ramp's)")
+    lines.append(f"virtual rig, second-order fast path: real-time factor {r['rig_second_order_realtime_factor']:.1f}, "
+                 f"within {r['rig_second_order_difference']:.1e} RMS of the nonlinear rig")
     rtf, off = r["rig_run_up_realtime_factor"], r["rig_run_up_difference"]
     lines.append(f"virtual rig, a run-up through the suspension modes ({r['rig_run_up_s']:g} s at 10 kHz): real-time "
                  f"factor {rtf['nonlinear']:.1f} nonlinear, {rtf['linear']:.0f} linear, {rtf['second-order']:.0f} "
