@@ -21,10 +21,10 @@ same with a :class:`~microvib.mechanics.model.Simulator` as the truth:
 3. **Machine**: the full nonlinear dynamics, integrated by the fixed-step RK4
    of :mod:`microvib.mechanics.simulation` at ``oversampling`` times the drive rate, so
    that the staircase's images above the Nyquist frequency are in the
-   continuous wrench as they are in hardware. Or (``fidelity``), where the
-   motion is small, the machine linearised about its pose together with
-   steps 4 and 5's analog parts as one linear system discretised exactly at
-   the drive rate (:mod:`microvib.machine.sampled_rig`).
+   continuous wrench as they are in hardware. Or (``fidelity``), where the motion is
+   small, the machine linearised about its pose together with steps 4 and 5's analog
+   parts as one linear system discretised exactly at the drive rate, with or without
+   its second-order correction (:mod:`microvib.machine.sampled_rig`).
 4. **Mount, transducer and analog chain** (:mod:`microvib.machine.measurement`): the
    mount's resonance, the wrench itself or a force plate's eight channels,
    each channel's resonance, sensitivity, cross talk and the anti-alias
