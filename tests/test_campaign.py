@@ -236,3 +236,25 @@ def test_a_run_up_campaign_reports_what_compare_reports_of_its_best_play(tmp_pat
     assert compared["max_rms_error_pct"] == pytest.approx(summary["final_errors"]["max_rms_error_pct"], rel=1e-9)
     assert compared["order_tracking"]["max_abs_amplitude_error_pct"] == pytest.approx(
         orders["max_abs_amplitude_error_pct"], rel=1e-9)
+
+
+@pytest.mark.slow
+def test_a_campaign_without_its_report_writes_the_same_summary_and_no_report(tmp_path):
+    """``run_campaign(..., report=False)`` (a script that reads only the summary, as the docs' zoo): the same
+    plays and ``summary.json`` to the byte as with the report, and no ``report.html``."""
+    from importlib import resources
+
+    from microvib.campaign import CampaignSettings, run_campaign
+    from microvib.files import declared_chain, load_model, load_rig, read_target
+    from microvib.machine.rig import RigPlayer
+    data = resources.files("microvib.data")
+    rig = load_rig(data / "example_rig.toml")
+    design = load_model()
+    target = read_target(data / "table4_tones.csv", design.simulator.mount_point)
+    settings = dataclasses.replace(CampaignSettings(), iterations=1)
+    chain = declared_chain(rig.model.values["measurement"])
+    for name, report in (("with", True), ("without", False)):
+        run_campaign(tmp_path / name, design, RigPlayer(rig.rig), target, chain_table=chain, settings=settings,
+                     progress=lambda m: None, report=report)
+    assert (tmp_path / "with" / "report.html").is_file() and not (tmp_path / "without" / "report.html").exists()
+    assert (tmp_path / "with" / "summary.json").read_bytes() == (tmp_path / "without" / "summary.json").read_bytes()

@@ -90,7 +90,8 @@ def one_campaign(seed: int, label: str, work: Path) -> dict:
     tones = label != "run-up through the modes"
     started = time.perf_counter()
     summary = run_campaign(folder / "campaign", design, player, target, chain_table=chain,
-                           settings=CampaignSettings(), progress=lambda m: None)
+                           settings=CampaignSettings(), progress=lambda m: None, report=False)   # the table's
+    assert not (folder / "campaign" / "report.html").exists()      # numbers are the summary's: no figures
     wall = time.perf_counter() - started
     loop = ClosedLoop(model_rig(design, chain), player, target, CampaignSettings())
     d_time, d_drive = loop.plan(loop.design_rig, summary["plays"][0]["duration_s"])

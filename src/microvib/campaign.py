@@ -233,7 +233,7 @@ class _Files:
 
 def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: dict | None = None,
                  settings: LoopSettings = LoopSettings(), priors: dict | None = None, progress=print,
-                 data_format: str = "csv", random: RandomSettings | None = None) -> dict:
+                 data_format: str = "csv", random: RandomSettings | None = None, report: bool = True) -> dict:
     """Run the loop; write every drive and measurement, ``summary.json`` and ``report.html`` into ``out_dir``.
 
     Parameters
@@ -248,6 +248,9 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         ``progress(message)`` at each step.
     data_format : {"csv", "npy"}
         The drives' and measurements' files: text a spreadsheet reads, or NumPy's binary (8 bytes a value, 40 % of the CSV's size).
+    report : bool
+        Write ``report.html`` (its figures take some seconds); a script that reads only ``summary.json`` may
+        leave it out.
 
     Returns
     -------
@@ -312,14 +315,15 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         summary["random_settings"] = dataclasses.asdict(random)
         summary["target_lines"] = {"first_hz": target.band[0], "last_hz": target.band[1],
                                    "resolution_hz": target.resolution, "rms": target.rms.tolist()}
-    from .report import campaign_report
     write_json(out / "summary.json", summary)
     folder.wrote("summary.json")
-    write_text(out / "report.html", campaign_report(summary, result, design_rig, s.sample_rate, design.simulator,
-                                                    orders))
-    folder.wrote("report.html")
+    if report:
+        from .report import campaign_report
+        write_text(out / "report.html", campaign_report(summary, result, design_rig, s.sample_rate,
+                                                        design.simulator, orders))
+        folder.wrote("report.html")
     folder.finish()
-    progress(f"wrote {out / 'summary.json'} and {out / 'report.html'}")
+    progress(f"wrote {out / 'summary.json'}" + (f" and {out / 'report.html'}" if report else ""))
     return summary
 
 
