@@ -96,7 +96,7 @@ class SampledRig:
         Dflat = np.zeros((k, 6))                # a flat channel's feedthrough (read just before the sample)
         A[:n_m, :n_m], B[:n_m] = A_m, B_m
         self.residual = Residual(machine) if second_order else None
-        B_r, D_r = Residual(machine).inputs if second_order else (np.zeros((n_m, 0)), np.zeros((6, 0)))
+        B_r, D_r = self.residual.inputs if second_order else (np.zeros((n_m, 0)), np.zeros((6, 0)))
         Bres, Dres = np.zeros((n, B_r.shape[1])), np.zeros((k, B_r.shape[1]))    # the residual's, likewise
         Bres[:n_m] = B_r
         offsets, at = [], n_m
@@ -131,7 +131,7 @@ class SampledRig:
         gain_now = _integral(mu, step - frac)[:, None] * VB                       # Gamma_b, modal
         gain_before = (e_rest * _integral(mu, frac))[:, None] * VB                # Gamma_a, modal
         gains = np.concatenate([gain_before, gain_now], axis=1)                   # on [u_(k-d-1), u_(k-d)]
-        self._gain_real, self._gain_imag = np.ascontiguousarray(gains.real), np.ascontiguousarray(gains.imag)
+        self._gains = _split_complex(gains)
         self.output = (C @ V) * weight[None, :]
         self.flat = Dflat
         self.pose = V[:6] * weight[None, :]     # the pose x, for the strokes and the linearisation's error
@@ -139,7 +139,7 @@ class SampledRig:
         ramp = _power_integrals(mu, step, orders=2)
         after = ramp[:, 1] / step                                             # G_b: int e^(mu (h - s)) s / h ds
         self._machine_states = V[:n_m] * weight[None, :]
-        self._res_modal = split_complex(VBres)
+        self._res_modal = _split_complex(VBres)
         self._res_step, self._res_now = self.poles * after + ramp[:, 0] - after, after
         self._res_flat = Dres
         self._zeta = np.zeros(self.poles.size, dtype=complex)
@@ -155,14 +155,15 @@ class SampledRig:
         first, second = _power_integrals(mu, frac), _power_integrals(mu, step - frac)     # (modes, 6) each
         smooth = np.concatenate([(e_rest[:, None] * first)[:, :, None] * VB[:, None, :],
                                  second[:, :, None] * VB[:, None, :]], axis=1).reshape(mu.size, -1)
-        self._smooth_real, self._smooth_imag = np.ascontiguousarray(smooth.real), np.ascontiguousarray(smooth.imag)
+        self._smooth = _split_complex(smooth)
         self.step, self.delay, self.fraction = float(step), float(delay), float(frac)
 
     def started(self) -> "SampledRig":
         """This discretisation from rest, as a run of its own: the modes' states, the delay line and the largest
         motion seen start again at zero (the matrices, which never change, are shared)."""
         run = copy.copy(self)
-        run._xi, run._history, run._zeta = np.zeros_like(self._xi), np.zeros_like(self._history), np.zeros_like(self._zeta)
+        run._xi, run._zeta = np.zeros_like(self._xi), np.zeros_like(self._zeta)
+        run._history = np.zeros_like(self._history)
         run.largest_translation = run.largest_rotation = run.largest_stroke = 0.0
         run._squares = np.zeros_like(self._squares)
         return run
@@ -190,9 +191,7 @@ class SampledRig:
             for lo in range(0, t.size, CHUNK):
                 hi = min(lo + CHUNK, t.size)
                 block = coefficients[lo:hi].T
-                forcing = np.empty((self.poles.size, hi - lo), dtype=complex)
-                np.matmul(self._smooth_real, block, out=forcing.real)
-                np.matmul(self._smooth_imag, block, out=forcing.imag)
+                forcing = _complex_product(self._smooth, block)
                 xi = modal_recursion(self.poles, forcing, self._xi)
                 self._xi = self.poles * xi[:, -1] + forcing[:, -1]
                 self._track((self.pose @ xi[:, ::POSE_EVERY]).real.T)
@@ -239,9 +238,7 @@ class SampledRig:
         The output at sample k is the state there (reached from the interval before it) plus a flat channel's
         feedthrough of ``before``; the state at the next chunk's first sample is kept."""
         stacked = np.concatenate([before, now], axis=1).T                  # (12, m), real
-        forcing = np.empty((self.poles.size, stacked.shape[1]), dtype=complex)   # (modes, m)
-        np.matmul(self._gain_real, stacked, out=forcing.real)
-        np.matmul(self._gain_imag, stacked, out=forcing.imag)
+        forcing = _complex_product(self._gains, stacked)                   # (modes, m)
         xi = modal_recursion(self.poles, forcing, self._xi)
         self._xi = self.poles * xi[:, -1] + forcing[:, -1]
         self._track((self.pose @ xi[:, ::POSE_EVERY]).real.T)
@@ -280,7 +277,7 @@ class SampledRig:
             self.largest_stroke = max(self.largest_stroke, float(np.max(np.abs(pose @ self._J.T))))
 
 
-def split_complex(a):
+def _split_complex(a):
     """``(a.real, a.imag)``, each contiguous (for real products, :func:`_complex_product`)."""
     return np.ascontiguousarray(a.real), np.ascontiguousarray(a.imag)
 
