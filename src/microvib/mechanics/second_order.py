@@ -73,8 +73,8 @@ class Residual:
         out[:, 6:12] = forces - forces_id
         coils = model.actuators
         if n > 12 and coils.amplifier == "voltage":         # the back-EMF on the legs' true rates
-            per_rate = coils.force_constant / coils.inductance
-            J = -self.A[12:, 6:12] / per_rate[:, None]         # Iv = -(K / L) J
-            out[:, 12:n] = -per_rate * (compiled.leg_motion(model, pose, twist)[1] - twist @ J.T)
+            linear_rates = twist @ model.nominal_leg_jacobian.T
+            out[:, 12:n] = -(coils.force_constant / coils.inductance) * (compiled.leg_motion(model, pose, twist)[1]
+                                                                          - linear_rates)
         out[:, n:] = wrench_id - (y @ self.C.T + u @ self.D.T)
         return out

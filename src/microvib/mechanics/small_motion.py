@@ -127,7 +127,7 @@ def state_space(model: Simulator) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     M, Cd, K, J = _small_motion_matrices(model)
     Theta = _wrench_matrix(model)
     n = 6
-    Fu, Fi, Iu, Ii, Iv = _force_and_current_maps(model, J)
+    Fu, Fi, Iu, Ii, Iv = _force_and_current_maps(model)
     c = Fi.shape[1]
     Minv = np.linalg.inv(M)
     # x'' = M^-1 (J^T (Fi i + Fu u) - C x' - K x)
@@ -143,7 +143,7 @@ def state_space(model: Simulator) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     return A, B, C, Theta @ acc_u
 
 
-def _force_and_current_maps(model: Simulator, J):
+def _force_and_current_maps(model: Simulator):
     """The leg force ``F = Fu u + Fi i`` from the command ``u`` and the coils' current states ``i``, and the
     currents' own equation ``i' = Iu u + Ii i + Iv x'`` (see :func:`state_space`)."""
     coils = model.actuators
@@ -161,14 +161,14 @@ def _force_and_current_maps(model: Simulator, J):
     else:
         Kf, R, L, G = coils.force_constant, coils.resistance, coils.inductance, coils.amplifier_gain
         Fi = np.diag(Kf)                  # a voltage amplifier's coils have inductance (Actuators checks)
-        Iu, Ii, Iv = np.diag(G / L), -np.diag(R / L), -(Kf / L)[:, None] * J
+        Iu, Ii, Iv = np.diag(G / L), -np.diag(R / L), -(Kf / L)[:, None] * model.nominal_leg_jacobian
     return Fu, Fi, Iu, Ii, Iv
 
 
 def leg_force_map(model: Simulator) -> tuple[np.ndarray, np.ndarray]:
     """``(Fu, Fi)``: the leg forces ``F = Fu u + Fi i`` (6,) of :func:`state_space` from its drive ``u`` and its
     current states ``i`` (none, ``Fi`` of shape (6, 0), where the coils' currents are not states)."""
-    return _force_and_current_maps(model, _small_motion_matrices(model)[3])[:2]
+    return _force_and_current_maps(model)[:2]
 
 
 def force_input(model: Simulator) -> tuple[np.ndarray, np.ndarray]:
