@@ -92,7 +92,6 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
 
     from ..files.rig_file import load_rig
     from ..machine.linear_mechanics import check_fidelity
-    from ..machine.rig import TooLargeForLinear
     from ..files import SeriesReader, SeriesWriter, check_outputs, drive_columns, sidecar
     from ..machine.plate import PLATE_CHANNELS
     from ..disturbance.targets import CHANNELS
@@ -127,12 +126,8 @@ def rig_run(rig_file: Path = typer.Option(..., "--rig", dir_okay=False,
                 bar.update(piece.time.size)
         return saturated, latency, step, stops, played, error
 
-    while True:
-        try:
-            saturated, latency, step, stops, played, error = play(rig)
-            break
-        except TooLargeForLinear as fall:   # auto: the machine left its range; the whole drive again, the next one
-            rig = dataclasses.replace(rig, _rung=fall.rung)
+    # auto: where the machine leaves its range, the whole drive again on the next fidelity
+    saturated, latency, step, stops, played, error = rig.with_fallback(play)
     from ..files import read_sidecar
     drive_meta = read_sidecar(drive)
     meta = {"kind": "microvib wrench", "engine": "virtual rig", "rig": str(rig_file.resolve()),

@@ -50,6 +50,7 @@ drift, quantisation of the ADC and DAC.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -109,7 +110,7 @@ class RigRun:
     notes: list = field(default_factory=list)
     end_stop_steps: int = 0          #: integration steps begun with a leg on its end stop (max_stroke)
     fidelity: str = "nonlinear"      #: the machine played: "linear", "second-order" (about its pose) or "nonlinear"
-    linearisation_error: float | None = None    #: the linear machine's estimated relative error (linear only)
+    linearisation_error: float | None = None    #: the fast path's estimated relative error (None: nonlinear)
 
 
 class TooLargeForLinear(Exception):
@@ -334,7 +335,6 @@ class VirtualRig(KeepsDerived):
         """This rig as it plays the drive whose SHA-256 is ``digest``: its noise drawn from the rig's seed and
         the drive's, so that the same drive gives the same bytes and another drive other noise, as on
         hardware (``rig run`` hashes the drive file, :class:`RigPlayer` the drive's samples)."""
-        import hashlib
         return dataclasses.replace(self, seed=int(hashlib.sha256(f"{self.seed}:{digest}".encode()).hexdigest()[:15],
                                                   16))
 
@@ -344,9 +344,8 @@ class VirtualRig(KeepsDerived):
 
     def stream(self, blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> Iterator[np.ndarray]:
         """Each block's measured wrench (k, 6) as it is played (a streaming :class:`Player`: the caller may
-        change the blocks it gives from what it measured, as a controller's abort does). Where the linear
-        machine leaves its range (``fidelity="auto"``) the nonlinear one plays the blocks from the start again
-        and goes on."""
+        change the blocks it gives from what it measured, as a controller's abort does). Where the machine leaves
+        its range (``fidelity="auto"``) the next fidelity plays the blocks from the start again and goes on."""
         given, live, yielded, rig = [], iter(blocks), 0, self     # the blocks taken so far, for a replay
         while True:
             # with fidelity="auto", as a whole play does: the next machine from the start, its blocks after those
@@ -371,12 +370,16 @@ class VirtualRig(KeepsDerived):
                       linearisation_error=pieces[-1].linearisation_error)
 
     def blocks_or_nonlinear(self, blocks) -> list:
-        """Every :class:`RigRun` of the drive that ``blocks()`` gives, in memory: with ``fidelity="auto"`` played
-        again with the next fidelity where the linear machine leaves its range."""
+        """Every :class:`RigRun` of the drive that ``blocks()`` gives, in memory (:meth:`with_fallback`)."""
+        return self.with_fallback(lambda rig: list(rig.run_blocks(blocks())))
+
+    def with_fallback(self, play):
+        """``play(rig)`` on this rig; with ``fidelity="auto"`` made again on the next fidelity of the ladder
+        whenever the machine leaves its range (:class:`TooLargeForLinear`)."""
         rig = self
         while True:
             try:
-                return list(rig.run_blocks(blocks()))
+                return play(rig)
             except TooLargeForLinear as fall:
                 rig = dataclasses.replace(rig, _rung=fall.rung)
 
@@ -514,13 +517,11 @@ class RigPlayer:
         self.rig = rig
 
     def play(self, time, drive):
-        import hashlib
         digest = hashlib.sha256(np.ascontiguousarray(drive, dtype=float).tobytes()).hexdigest()
         return self.rig.for_drive(digest).play(time, drive)
 
     def stream(self, blocks):
         """:meth:`VirtualRig.stream`, its noise drawn from the first block's bytes."""
-        import hashlib
         pieces = iter(blocks)
         first = next(pieces, None)
         if first is None:

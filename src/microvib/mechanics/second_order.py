@@ -25,8 +25,8 @@ acceleration ``a1 = nu1'`` give
 because the forward dynamics' acceleration differs from ``a1`` by ``Phi(q1)^-1 (F - F_id)``, which to second
 order is the nominal ``M^-1 J^T (F - F_id)`` (``F - F_id`` is itself second order), and the wrench by ``Theta``
 times that (eq. 68). ``r_i`` is a voltage amplifier's back-EMF on the legs' true rates ``l'``; a current loop's
-own equation is linear. :class:`Residual` gives ``[r_q, F - F_id, r_i, e_0]`` (``e_0 = w_id - C y1 - D u``) and the matrices that take
-it into the linear system's states and wrench.
+own equation is linear. :class:`Residual` gives ``[r_q, F - F_id, r_i, e_0]`` (``e_0 = w_id - C y1 - D u``)
+and the matrices that take it into the linear system's states and wrench.
 """
 
 from __future__ import annotations
