@@ -16,6 +16,7 @@ from microvib.machine.drive_path import DrivePath
 from microvib.machine.sampled_rig import SampledRig
 from microvib.mechanics.small_motion import state_space
 from microvib.planning.exact import plan_exact
+from tests_helpers import relative_rms_difference as _relative
 
 DATA = resources.files("microvib.data")
 
@@ -26,13 +27,6 @@ def table4():
     target = read_target(DATA / "table4_tones.csv", design.simulator.mount_point)
     plan = plan_exact(design.simulator, target, sample_rate=20_000.0, duration=0.5, ramp=0.1)
     return plan.trajectory.time, plan.trajectory.leg_forces
-
-
-def _relative(a, b):
-    """RMS difference per channel over the largest RMS of its kind (forces, moments)."""
-    rms = np.sqrt(np.mean(a**2, axis=0))
-    ref = np.r_[[rms[:3].max()] * 3, [rms[3:].max()] * 3]
-    return np.sqrt(np.mean((a - b) ** 2, axis=0)) / ref
 
 
 @pytest.mark.parametrize("hold, delay", [("zoh", 0.0), ("zoh", 3.3e-4), ("none", 0.0), ("none", 2.1e-4)])

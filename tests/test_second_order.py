@@ -20,6 +20,7 @@ from microvib.mechanics.second_order import Residual
 from microvib.mechanics.small_motion import state_space
 from microvib.planning.commands import commands_for_plan
 from microvib.planning.exact import plan_exact
+from tests_helpers import relative_rms_difference as _relative
 
 DATA = resources.files("microvib.data")
 
@@ -66,12 +67,6 @@ def test_residual_from_one_inverse_dynamics_pass_is_the_forward_dynamics_to_thir
     linear_wrench = y @ residual.C.T + u @ residual.D.T
     np.testing.assert_allclose(r @ D_r.T, wrench - linear_wrench, rtol=0,
                                atol=1e-3 * np.abs(wrench - linear_wrench).max())
-
-
-def _relative(a, b):
-    rms = np.sqrt(np.mean(b**2, axis=0))
-    ref = np.r_[[rms[:3].max()] * 3, [rms[3:].max()] * 3]
-    return np.sqrt(np.mean((a - b) ** 2, axis=0)) / ref
 
 
 def test_second_order_path_with_voltage_amplifiers_is_the_nonlinear_rig_on_a_run_up():

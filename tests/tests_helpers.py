@@ -48,3 +48,11 @@ def one_line_error(result, *fragments):
     for fragment in fragments:
         assert fragment in lines[0], lines[0]
     return lines[0]
+
+
+def relative_rms_difference(a, b):
+    """Each channel's RMS difference (6,) over the largest RMS of its kind (forces, moments) in ``b``: how the
+    fast paths are held against the nonlinear rig."""
+    rms = np.sqrt(np.mean(b**2, axis=0))
+    ref = np.r_[[rms[:3].max()] * 3, [rms[3:].max()] * 3]
+    return np.sqrt(np.mean((a - b) ** 2, axis=0)) / ref

@@ -267,11 +267,10 @@ def run_benchmarks(progress=print, long_minutes=(1.0, 10.0), scale: float = 1.0)
     out["rig_second_order_realtime_factor"] = short.duration / _timed(
         lambda: second.run(short.time, short.leg_forces), repeat=3)
     a = nonlinear.run(short.time, short.leg_forces).measured
+    off = lambda b: float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(a**2)))       # noqa: E731
     fast = linear.run(short.time, short.leg_forces)
-    out["rig_linear_difference"] = float(np.sqrt(np.mean((a - fast.measured) ** 2)) / np.sqrt(np.mean(a**2)))
-    out["rig_linear_estimate"] = fast.linearisation_error
-    b = second.run(short.time, short.leg_forces).measured
-    out["rig_second_order_difference"] = float(np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(a**2)))
+    out["rig_linear_difference"], out["rig_linear_estimate"] = off(fast.measured), fast.linearisation_error
+    out["rig_second_order_difference"] = off(second.run(short.time, short.leg_forces).measured)
     out["rig_oversampling"] = rig.oversampling
     progress("virtual rig: a run-up through the suspension modes (8 s at 10 kHz) at each fidelity ...")
     out.update(_run_up_fidelities(model, rig, max(8.0 * scale, 0.5)))
@@ -304,7 +303,6 @@ def _rms_difference(measured, reference) -> float:
 def _run_up_fidelities(model, rig, duration: float) -> dict:
     """The example rig playing the design's exact plan of the shipped run-up through the suspension modes at each
     fidelity: real-time factors and each fast path's difference from the nonlinear rig."""
-    import dataclasses
     from importlib import resources
 
     from .files.targets import read_target
