@@ -43,6 +43,11 @@ autosummary_imported_members = False
 autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": False,
                            "ignore-module-all": True}
 autodoc_member_order = "bysource"
+# no table-of-contents entry per documented object: furo renders the whole site's navigation into every page,
+# and Sphinx copies each page's table of contents, object entries and all, to build it (titles only) 220 times;
+# each module page lists its objects in its own summary tables. Sphinx alone, gallery and validation scripts
+# left out, 2 cores, 2026-12-23: 54.5 s with the entries, 37.9 s without.
+toc_object_entries = False
 autodoc_typehints = "none"
 napoleon_numpy_docstring = True
 napoleon_google_docstring = False

@@ -28,6 +28,20 @@ def test_series_round_trip_across_blocks(tmp_path, suffix):
     np.testing.assert_array_equal(read_drive(path)[0], t)
 
 
+@pytest.mark.parametrize("precision", [9, 17])
+def test_csv_rows_are_the_bytes_numpy_savetxt_writes(precision):
+    import io
+
+    from microvib.files.series import CSV_ROWS_AT_ONCE, csv_rows
+    rng = np.random.default_rng(7)
+    table = rng.normal(size=(2 * CSV_ROWS_AT_ONCE + 13, 7)) * 10.0 ** rng.integers(-300, 300, size=(1, 7))
+    table[:4, 1] = [0.0, -0.0, np.inf, np.nan]
+    table[4:6, 2] = [5e-324, np.finfo(float).max]
+    reference = io.BytesIO()
+    np.savetxt(reference, table, delimiter=",", fmt=f"%.{precision}g")
+    assert csv_rows(table, precision) == reference.getvalue()
+
+
 def _bad_csv(tmp_path, k, text):
     rows = [f"{i / 1000:.17g},{','.join(['1.0'] * 6)}" for i in range(300)]
     rows[k] = text

@@ -247,6 +247,24 @@ class CsvSeriesReader(SeriesReader):
             s += block.shape[0]
 
 
+#: Rows formatted per string operation in :func:`csv_rows`.
+CSV_ROWS_AT_ONCE = 4096
+
+
+def csv_rows(table, precision: int = 17) -> bytes:
+    """``table`` (m, k) as CSV lines, ``%.{precision}g`` a value, the bytes ``np.savetxt(fh, table,
+    delimiter=",", fmt=...)`` writes. One format string for a block of rows applied to its values as Python
+    floats: ``savetxt`` formats a row at a time from numpy scalars, 1.5 times slower (100 000 rows of 7
+    columns, 2026-12-23: 0.49 s against 0.33 s)."""
+    table = np.asarray(table, dtype=float)
+    row = ",".join([f"%.{precision}g"] * table.shape[1]) + "\n"
+    parts = []
+    for start in range(0, table.shape[0], CSV_ROWS_AT_ONCE):
+        block = table[start:start + CSV_ROWS_AT_ONCE]
+        parts.append((row * block.shape[0]) % tuple(block.ravel().tolist()))
+    return "".join(parts).encode()
+
+
 class SeriesWriter:
     """Write ``time`` + named columns block by block, atomically (CSV, or ``.npy`` by suffix).
 
@@ -291,7 +309,7 @@ class SeriesWriter:
             if self.npy:
                 self._fh.write(np.ascontiguousarray(table, dtype="<f8").tobytes())
             else:
-                np.savetxt(self._fh, table, delimiter=",", fmt=f"%.{self.precision}g")
+                self._fh.write(csv_rows(table, self.precision))
         except OSError as exc:
             raise OutputError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
         self.written += table.shape[0]
