@@ -1,4 +1,4 @@
-"""Sphinx configuration of microvib's documentation (python -m sphinx -W -b html docs docs/_build/html).
+"""Sphinx configuration of microvib's documentation (python -m sphinx -W -j auto -b html docs docs/_build/html).
 
 The validation pages' numbers and figures are made while the docs are built, by the scripts in
 ``docs/validation/`` (``_ext/generated.py`` runs them into ``docs/_generated/``), and the gallery's examples
