@@ -32,3 +32,25 @@ def test_extract_tones_recovers_amplitude_and_phase_off_the_bins():
     phasors = extract_tones(t, signal, freqs)
     np.testing.assert_allclose(np.abs(phasors), amps, rtol=1e-9)
     np.testing.assert_allclose(np.angle(phasors), phases, atol=1e-9)
+
+
+def test_series_rfft_is_numpys_transform_kept_by_content(monkeypatch):
+    """The kept transform is numpy's to the bit, read-only, found again by the series' content (a copy finds it,
+    a change of one sample does not), and the kept bytes stay under their bound."""
+    from microvib.disturbance import spectrum
+    monkeypatch.setattr(spectrum, "_kept_rfft", type(spectrum._kept_rfft)())
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(spectrum.RFFT_KEEP_FROM + 1, 6))
+    X = spectrum.series_rfft(x)
+    assert np.array_equal(X, np.fft.rfft(x, axis=0)) and not X.flags.writeable
+    assert spectrum.series_rfft(x.copy()) is X
+    changed = x.copy()
+    changed[123, 4] += 1e-12
+    Xc = spectrum.series_rfft(changed)
+    assert Xc is not X and np.array_equal(Xc, np.fft.rfft(changed, axis=0))
+    short = x[:100]
+    assert np.array_equal(spectrum.series_rfft(short), np.fft.rfft(short, axis=0))
+    monkeypatch.setattr(spectrum, "RFFT_KEPT_BYTES", 3 * X.nbytes)
+    for k in range(5):
+        spectrum.series_rfft(x + k)
+    assert sum(v.nbytes for v in spectrum._kept_rfft.values()) <= 3 * X.nbytes

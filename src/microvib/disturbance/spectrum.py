@@ -15,6 +15,9 @@ leakage enters. The amplitude spectrum for plots is separate
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +27,42 @@ from scipy.signal import get_window
 from .targets import CHANNELS, UNITS, ToneTable
 
 POLY_DEGREE = 4
+#: Series at least this long have their transforms kept by :func:`series_rfft` (a shorter one's costs less
+#: than its digest).
+RFFT_KEEP_FROM = 20_000
+#: The most bytes of transforms :func:`series_rfft` keeps, the oldest dropped first.
+RFFT_KEPT_BYTES = 128 * 2**20
+_kept_rfft: OrderedDict = OrderedDict()
+_kept_rfft_lock = threading.Lock()
+
+
+def series_rfft(x) -> np.ndarray:
+    """``np.fft.rfft(x, axis=0)`` of a series ``x`` (n, c), read-only.
+
+    A loop analyses each play's drive, measurement and error in several places (the measurement's noise
+    floor, the learnt response, a step's Wiener weights, the comparison with the target); on a run-up
+    campaign (8 s at 20 kHz, 160 001 samples, a length with a large prime factor) 81 transforms were of 20
+    distinct series. So the transforms of long series are kept, found by what the series holds (a SHA-1 digest
+    of its bytes, with its shape), up to :data:`RFFT_KEPT_BYTES`: each is computed once, and is the same
+    array of numbers it would have been.
+    """
+    x = np.ascontiguousarray(x, dtype=float)
+    if x.shape[0] < RFFT_KEEP_FROM:
+        X = np.fft.rfft(x, axis=0)
+        X.setflags(write=False)
+        return X
+    key = (x.shape, hashlib.sha1(memoryview(x).cast("B"), usedforsecurity=False).digest())
+    with _kept_rfft_lock:
+        if key in _kept_rfft:
+            _kept_rfft.move_to_end(key)
+            return _kept_rfft[key]
+    X = np.fft.rfft(x, axis=0)
+    X.setflags(write=False)
+    with _kept_rfft_lock:
+        _kept_rfft[key] = X
+        while sum(v.nbytes for v in _kept_rfft.values()) > RFFT_KEPT_BYTES:
+            _kept_rfft.popitem(last=False)
+    return X
 
 
 def extract_tones(time, signal, frequencies, window=None, return_noise: bool = False) -> np.ndarray:
@@ -203,7 +242,7 @@ def band_limited(signal, sample_rate: float, band: tuple[float, float]) -> np.nd
     """
     x = np.asarray(signal, dtype=float)
     f = np.fft.rfftfreq(x.shape[0], 1.0 / sample_rate)
-    X = np.fft.rfft(x, axis=0)
+    X = series_rfft(x).copy()
     X[(f < band[0]) | (f > band[1])] = 0.0
     return np.fft.irfft(X, n=x.shape[0], axis=0)
 
@@ -217,7 +256,7 @@ def content_band(reference, sample_rate: float, fraction: float = 1e-8,
     most 0.01 %: the band a time series is compared in when none is given. With ``within`` (lo, hi) the band
     is cut to it (where a response is known); ValueError if nothing is left.
     """
-    R = np.abs(np.fft.rfft(np.asarray(reference, dtype=float), axis=0)) ** 2
+    R = np.abs(series_rfft(reference)) ** 2
     energy = np.cumsum(R.sum(axis=1))
     if energy[-1] <= 0:
         raise ValueError("the reference is zero: it has no band")
@@ -312,7 +351,7 @@ def compare_series(time, reference, measured, *, band: tuple[float, float], ramp
     steady = (time >= window[0]) & (time <= window[1])
     f = np.fft.rfftfreq(time.size, 1.0 / fs)
     lines = (f >= band[0]) & (f <= band[1])
-    R, Y = np.fft.rfft(r, axis=0), np.fft.rfft(y, axis=0)        # one transform each: band limit and spectrum
+    R, Y = series_rfft(r), series_rfft(y)        # one transform each: band limit and spectrum
     r_band = np.fft.irfft(np.where(lines[:, None], R, 0.0), n=time.size, axis=0)[steady]
     y_band = np.fft.irfft(np.where(lines[:, None], Y, 0.0), n=time.size, axis=0)[steady]
     rms, trac = series_errors(r_band, y_band)

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import RequestError
 from ..planning.request import raised_cosine_envelope
-from ..disturbance.spectrum import band_limited, extract_tones, has_target, series_errors
+from ..disturbance.spectrum import band_limited, extract_tones, has_target, series_errors, series_rfft
 from ..disturbance.targets import SampledTarget, ToneTable
 
 
@@ -97,7 +97,7 @@ def series_noise_floor_pct(reference, measured, sample_rate: float, band: tuple[
     r, y = np.asarray(reference, dtype=float), np.asarray(measured, dtype=float)
     n = r.shape[0]
     f = np.fft.rfftfreq(n, 1.0 / sample_rate)
-    R, Y = np.fft.rfft(r, axis=0), np.fft.rfft(y, axis=0)
+    R, Y = series_rfft(r), series_rfft(y)
     lines = (f >= band[0]) & (f <= band[1])
     targets = has_target(np.sqrt(np.sum(np.abs(R[lines]) ** 2, axis=0)))     # the channels with an error
     density = np.full(r.shape[1], np.nan)
@@ -227,7 +227,7 @@ def through_inverse(target, time, response_at) -> object:
         return ToneTable(target.frequencies, np.abs(true), np.angle(true))
     time = np.asarray(time, dtype=float)
     samples = target.wrench(time)
-    spectrum = np.fft.rfft(samples, axis=0)
+    spectrum = series_rfft(samples)
     f = np.fft.rfftfreq(time.size, time[1] - time[0])
     true = np.linalg.solve(response_at(f), spectrum[:, :, None])[:, :, 0]
     return SampledTarget(time, np.fft.irfft(true, n=time.size, axis=0))
@@ -267,7 +267,7 @@ def series_correction(time, drive, measured, reference, response_at, *, band: tu
     rms, trac = series_errors(band_limited(r, fs, band), band_limited(y, fs, band))
     n = time.size
     f = np.fft.rfftfreq(n, time[1] - time[0])
-    E = np.fft.rfft(r - y, axis=0)
+    E = series_rfft(r - y)
     lines = np.nonzero((f >= band[0]) & (f <= band[1]) & (f > 0))[0]
     delta = np.zeros_like(E)
     H = response_at(f[lines])

@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..disturbance.spectrum import series_rfft
+
 #: The smallest share of a step at any line: an uncertain line still moves, and its next play teaches the
 #: posterior the response along the step (a step of this share with its phase wholly wrong grows the error
 #: by at most this fraction).
@@ -150,8 +152,7 @@ def series_record(time, drive, measured, band):
     fs = 1.0 / (time[1] - time[0])
     f = np.fft.rfftfreq(n, 1.0 / fs)
     lines = (f >= band[0]) & (f <= band[1]) & (f > 0)
-    U = np.fft.rfft(np.asarray(drive, dtype=float), axis=0)[lines]
-    Y = np.fft.rfft(np.asarray(measured, dtype=float), axis=0)[lines]
+    U, Y = series_rfft(drive)[lines], series_rfft(measured)[lines]
     density = quiet_noise_density(time, drive, measured)
     if np.all(np.isfinite(density)):
         var = n * fs * density**2 / 2                  # E|Y|^2 of white noise of one-sided density S

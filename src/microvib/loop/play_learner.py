@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..disturbance.spectrum import series_rfft
+
 from .learnt_response import LearntResponse, series_record, tone_record
 from .steps import _wiener, planned_correction
 
@@ -134,9 +136,8 @@ class PlayLearner:
         line's share of ``gain`` (``shares(f)`` times the learnt response's own)."""
         f, lines, U, Y, var = self._series_lines(play, band)
         n = play.time.size
-        E = np.fft.rfft(play.reference - play.measured, axis=0)[lines]
-        E = E * _wiener(np.fft.rfft(play.reference - play.measured, axis=0), play.time, play.drive,
-                        play.measured)[lines]
+        E_all = series_rfft(play.reference - play.measured)
+        E = E_all[lines] * _wiener(E_all, play.time, play.drive, play.measured)[lines]
         learnt = self._learner(("series", n, band), f[lines])
         delta, share, _ = learnt.step(E)
         self._record(play, f[lines], learnt, delta, E, share)

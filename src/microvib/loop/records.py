@@ -33,7 +33,7 @@ from scipy import signal
 
 from ..mechanics.lti import DiscreteLTI
 from ..mechanics.small_motion import state_space
-from ..disturbance.spectrum import extract_tones
+from ..disturbance.spectrum import extract_tones, series_rfft
 
 #: Poles of the records' low-pass.
 LOW_PASS_ORDER = 12
@@ -54,8 +54,7 @@ def quiet_noise_density(time, drive, measured, lines: tuple[float, float] | None
     fs = 1.0 / (time[1] - time[0])
     n = time.size
     f = np.fft.rfftfreq(n, 1.0 / fs)
-    D = np.abs(np.fft.rfft(np.asarray(drive, dtype=float), axis=0))
-    Y = np.fft.rfft(np.asarray(measured, dtype=float), axis=0)
+    D, Y = np.abs(series_rfft(drive)), series_rfft(measured)
     quiet = np.all(D < QUIET * D.max(axis=0, keepdims=True), axis=1) & (f > 0) & (f < 0.45 * fs)
     if lines is not None:
         quiet &= (f >= lines[0]) & (f <= lines[1])

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..disturbance.spectrum import compare_series, content_band
+from ..disturbance.spectrum import compare_series, content_band, series_rfft
 from ..disturbance.targets import SampledTarget, ToneTable
 from ..errors import MicrovibError
 from ..planning import plan_exact
@@ -67,7 +67,7 @@ def planned_correction(rig, time, drive, measured, reference, *, band, ramp: flo
     fs = 1.0 / (time[1] - time[0])
     n = time.size
     f = np.fft.rfftfreq(n, 1.0 / fs)
-    E = np.fft.rfft(np.asarray(reference, dtype=float) - np.asarray(measured, dtype=float), axis=0)
+    E = series_rfft(np.asarray(reference, dtype=float) - np.asarray(measured, dtype=float))
     lines = (f >= band[0]) & (f <= band[1]) & (f > 0)
     shares = np.zeros(f.size)
     shares[lines] = 1.0 if line_gains is None else np.clip(line_gains(f[lines]), 0.0, 1.0)
@@ -244,7 +244,7 @@ def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=N
             _, U, Y, var, _ = series_record(t, d, y, band)
             learnt.add(U, Y, var)
         t_b, d_b, y_b = plays[best]
-        E_all = np.fft.rfft(reference - y_b, axis=0)
+        E_all = series_rfft(reference - y_b)
         mask = series_record(t_b, d_b, y_b, band)[4]
         E = (E_all * _wiener(E_all, t_b, d_b, y_b))[mask]
         delta, share, _ = learnt.step(E, rcond=rcond)
