@@ -40,11 +40,11 @@ def series_rfft(x) -> np.ndarray:
     """``np.fft.rfft(x, axis=0)`` of a series ``x`` (n, c), read-only.
 
     A loop analyses each play's drive, measurement and error in several places (the measurement's noise
-    floor, the learnt response, a step's Wiener weights, the comparison with the target); on a run-up
-    campaign (8 s at 20 kHz, 160 001 samples, a length with a large prime factor) 81 transforms were of 20
-    distinct series. So the transforms of long series are kept, found by what the series holds (a SHA-1 digest
-    of its bytes, with its shape), up to :data:`RFFT_KEPT_BYTES`: each is computed once, and is the same
-    array of numbers it would have been.
+    floor, the learnt response, a step's Wiener weights, the comparison with the target). On a run-up
+    campaign (8 s at 20 kHz: 160 001 samples, a prime length, which pocketfft transforms by Bluestein's
+    algorithm) 81 transforms were of 20 distinct series. So the transforms of long series are kept, found by
+    what the series holds (a SHA-1 digest of its bytes, with its shape), up to :data:`RFFT_KEPT_BYTES`: each
+    is computed once, and is the same array of numbers it would have been.
     """
     x = np.ascontiguousarray(x, dtype=float)
     if x.shape[0] < RFFT_KEEP_FROM:
