@@ -64,8 +64,8 @@ def test_a_rerun_skips_what_is_done_and_redoes_a_row_cut_short(tmp_path):
 def test_a_worker_killed_midway_loses_no_machine(tmp_path):
     from distributed import Client, LocalCluster
 
-    from microvib.study.runner import WORKER_ENV
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, env=WORKER_ENV) as cluster, \
+    from microvib.study.runner import LOCAL_CLUSTER
+    with LocalCluster(n_workers=2, **LOCAL_CLUSTER) as cluster, \
             Client(cluster) as client:
         pids = list(client.run(os.getpid).values())
         killed = []

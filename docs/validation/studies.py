@@ -62,8 +62,8 @@ def killed_run(folder, n):
     from distributed import Client, LocalCluster
 
     from microvib.study import run
-    from microvib.study.runner import WORKER_ENV
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None, env=WORKER_ENV) as cluster, \
+    from microvib.study.runner import LOCAL_CLUSTER
+    with LocalCluster(n_workers=2, **LOCAL_CLUSTER) as cluster, \
             Client(cluster) as client:
         pids = list(client.run(os.getpid).values())
         killed = []

@@ -39,6 +39,11 @@ RESULTS = "results.csv"
 #: other workers use.
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
               "MKL_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE"}
+#: A study's LocalCluster: one single-threaded worker process per core, no dashboard, and the scheduler's own
+#: HTTP server (health, metrics), which distributed starts all the same, on a free port rather than on 8787:
+#: two clusters at once (two studies, or two tests) would otherwise warn that the port is taken.
+LOCAL_CLUSTER = {"threads_per_worker": 1, "processes": True, "dashboard_address": None,
+                 "scheduler_kwargs": {"dashboard_address": ":0"}, "env": WORKER_ENV}
 
 
 def run(out, *, config=None, tolerances=None, samples: int | None = None, sweep=(), target=None,
@@ -240,9 +245,7 @@ class _Cluster:
             import dask
             # set before each worker process starts, so that numba and BLAS read them when they are imported
             stack.enter_context(dask.config.set({"distributed.nanny.pre-spawn-environ": WORKER_ENV}))
-            cluster = stack.enter_context(LocalCluster(n_workers=self.workers or os.cpu_count(),
-                                                       threads_per_worker=1, processes=True,
-                                                       dashboard_address=None, env=WORKER_ENV))
+            cluster = stack.enter_context(LocalCluster(n_workers=self.workers or os.cpu_count(), **LOCAL_CLUSTER))
             self._client = stack.enter_context(Client(cluster))
         else:
             try:
