@@ -79,40 +79,57 @@ TARGETS = {"Table 4": "table4_tones.csv", "example tones": "example_tones.csv",
            "run-up through the modes": "run_up_through_modes.toml"}
 
 
-def one_campaign(seed: int, label: str, work: Path) -> dict:
-    """One machine's campaign on one target, and the design's own plan played on the same machine: its row."""
+def _setting(seed: int, label: str, work: Path, part: str):
+    """The design, the machine drawn with ``seed`` (its name, truth, player and declared chain) and the target
+    ``label``, in a folder of ``work`` of their own."""
     data = resources.files("microvib.data")
     design = load_model()
-    folder = work / f"{seed}_{label.replace(' ', '_')}"
+    folder = work / f"{seed}_{label.replace(' ', '_')}_{part}"
     folder.mkdir(parents=True)
-    name, truth, player, chain = machine(seed, design, data, folder)
-    target = read_target(data / TARGETS[label], design.simulator.mount_point)
+    return (design, folder, *machine(seed, design, data, folder),
+            read_target(data / TARGETS[label], design.simulator.mount_point))
+
+
+def campaign_row(seed: int, label: str, work: Path) -> dict:
+    """One machine's campaign on one target: its row of the table, less the design's own plan
+    (:func:`design_plan_errors`)."""
+    design, folder, name, truth, player, chain, target = _setting(seed, label, work, "campaign")
     tones = label != "run-up through the modes"
     started = time.perf_counter()
     summary = run_campaign(folder / "campaign", design, player, target, chain_table=chain,
                            settings=CampaignSettings(), progress=lambda m: None, report=False)   # the table's
     assert not (folder / "campaign" / "report.html").exists()      # numbers are the summary's: no figures
     wall = time.perf_counter() - started
-    loop = ClosedLoop(model_rig(design, chain), player, target, CampaignSettings())
-    d_time, d_drive = loop.plan(loop.design_rig, summary["plays"][0]["duration_s"])
-    base = loop.play(d_time, d_drive, index=0, kind="design plan").errors
     plays = summary["plays"]
     if tones:
         cells = " → ".join(f"{p['max_difference_pct']:.3g} % / {p['max_phase_error_deg']:.3g}°" for p in plays)
-        base_cell = f"{base['max_difference_pct']:.3g} % / {base['max_phase_error_deg']:.3g}°"
     else:
         cells = " → ".join(f"{p['rms_error_pct']:.3g} % / {p['trac_min']:.5f}" for p in plays)
-        base_cell = f"{base['rms_error_pct']:.3g} % / {base['trac_min']:.5f}"
     cal = summary["calibration"]
     fitted = {p["name"]: p["fitted"] for p in cal["parameters"]}
     m = truth.machine
-    return {"seed": seed, "machine": name, "target": label, "design_plan": base, "plays": plays,
-            "design_cell": base_cell, "plays_cell": cells, "stopped": summary["stopped"],
+    return {"seed": seed, "machine": name, "target": label, "plays": plays,
+            "plays_cell": cells, "stopped": summary["stopped"],
             "chi_square": cal["reduced_chi_square"], "path": cal["path"], "credible": cal["credible"],
             "on_bound": cal["on_bound"], "suspect": cal["suspect"],
             "wall_s": wall, "stiffness": [fitted["legs.stiffness"], m.stiffness],
             "platform_mass": [fitted["platform.mass"], m.platform_mass],
             "damping": [fitted["legs.damping"], m.damping]}
+
+
+def design_plan_errors(seed: int, label: str, work: Path) -> dict:
+    """The design's own exact plan played once on the same machine, for the target's duration (that of the
+    campaign's plays): its errors and its cell of the table. It needs nothing of the campaign, so it runs as a
+    job of its own."""
+    design, folder, name, truth, player, chain, target = _setting(seed, label, work, "design")
+    loop = ClosedLoop(model_rig(design, chain), player, target, CampaignSettings())
+    d_time, d_drive = loop.plan(loop.design_rig, loop.target_duration())
+    base = loop.play(d_time, d_drive, index=0, kind="design plan").errors
+    if label != "run-up through the modes":
+        cell = f"{base['max_difference_pct']:.3g} % / {base['max_phase_error_deg']:.3g}°"
+    else:
+        cell = f"{base['rms_error_pct']:.3g} % / {base['trac_min']:.5f}"
+    return {"design_plan": base, "design_cell": cell}
 
 
 if __name__ == "__main__":
@@ -130,10 +147,16 @@ if __name__ == "__main__":
     # compiled kernels' threads do not survive a fork)
     with ProcessPoolExecutor(max_workers=os.cpu_count() or 1,
                              mp_context=multiprocessing.get_context("spawn")) as pool:
-        jobs = [pool.submit(one_campaign, seed, label, work) for seed in seeds for label in labels]
+        # The longest jobs first, so that no long one starts last and runs alone: the campaigns on the engine
+        # (it integrates at about real time, the rig's fast paths many times faster), then the rig's; then
+        # the design's plans, a play each, which fill the cores while the last campaigns finish.
+        pairs = [(seed, label) for seed in seeds for label in labels]       # the table's order
+        longest_first = sorted(pairs, key=lambda pair: MACHINES[pair[0]][1] != "engine")
+        campaign_jobs = {pair: pool.submit(campaign_row, *pair, work) for pair in longest_first}
+        design_jobs = {pair: pool.submit(design_plan_errors, *pair, work) for pair in longest_first}
         rows = []
-        for job in jobs:
-            rows.append(job.result())
+        for pair in pairs:
+            rows.append({**campaign_jobs[pair].result(), **design_jobs[pair].result()})
             print(_table(rows)[-1], flush=True)
     lines = _table(rows)
     lines += ["", "Each cell of plays is a play's largest amplitude error and phase error (tones), or its worst "

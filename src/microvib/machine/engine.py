@@ -252,35 +252,40 @@ def run_drive_blocks(model: Simulator, blocks: Iterable[tuple[np.ndarray, np.nda
         raise MicrovibError(f"--samples-per-step must lie in [1, {SPLINE_HALO}], got {samples_per_step!r}")
     offset = 0                         # index of the block's first sample in the whole drive
     m = None
-    state = {}
-
     scale, velocity_gain = coil_control(model)
     back_emf = bool(np.any(velocity_gain))
+    t0 = inv_half = first_half = table = ctrl = qvel = slides = None
+    emf = np.zeros(N_LEGS)
 
-    def control(_m, _d):          # called at every RK4 stage: kept to one index and one copy
-        u = state["table"][int((_d.time - state["t0"]) * state["inv_half"] + 0.5) - state["first_half"]]
+    def control(_m, _d):
+        """Called at every RK4 stage (four times a step), so it makes no new array: the stage's row of the
+        drive, already scaled, copied into the engine's controls (less the back-EMF term)."""
+        row = table[int((_d.time - t0) * inv_half + 0.5) - first_half]
         if back_emf:              # a voltage amplifier: the coil's back-EMF from the legs' extension rates
-            _d.ctrl[:] = scale * u - velocity_gain * _d.qvel[state["slides"]]
+            np.take(qvel, slides, out=emf)
+            np.multiply(velocity_gain, emf, out=emf)
+            np.subtract(row, emf, out=ctrl)
         else:
-            _d.ctrl[:] = u if state["unit"] else scale * u
+            ctrl[:] = row
 
     for t, _, drive, final in drive_blocks(blocks):
         if m is None:
             dt = float(t[1] - t[0]) * sps
             m, d = build(model, dt)
             d.time = t[0]
-            state.update(t0=t[0], inv_half=2.0 / dt)
+            t0, inv_half = t[0], 2.0 / dt
+            ctrl, qvel = d.ctrl, d.qvel         # views of the engine's own buffers, which never move
             n_eq = 3 * m.neq                # each connect equality is three scalar constraints
             qadr = [m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in ("px", "prot")]
-            state["slides"] = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"s{i + 1}")]
-                                        for i in range(N_LEGS)])
-            state["unit"] = bool(np.all(scale == 1.0))
+            slides = np.array([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"s{i + 1}")]
+                               for i in range(N_LEGS)])
         # Engine steps that start on a sample of this block; RK4 reads the drive at t, t + dt/2, t + dt.
         first_step = -(-offset // sps)
         last_step = (offset + t.size - 1) // sps
         steps = np.arange(first_step, last_step + 1)
-        state["first_half"] = 2 * first_step
-        state["table"] = drive(state["t0"] + 0.5 * dt * np.arange(2 * first_step, 2 * last_step + 5))
+        first_half = 2 * first_step
+        # the control is scale u (- the back-EMF term): scaled here once, the same products as at each stage
+        table = scale * drive(t0 + 0.5 * dt * np.arange(2 * first_step, 2 * last_step + 5))
         sensors = np.zeros((steps.size, 6))
         qpos = np.zeros((steps.size, m.nq))
         violation = np.zeros((steps.size, n_eq))
@@ -290,14 +295,16 @@ def run_drive_blocks(model: Simulator, blocks: Iterable[tuple[np.ndarray, np.nda
         mujoco.set_mjcb_control(control)
         try:
             start = _time.perf_counter()
+            qpos_now, sensors_now = d.qpos, d.sensordata[:6]     # views (the constraints' rows do move)
+            forward_at = steps.size - 1 if final else -1
             for k in range(steps.size):
                 # mj_step evaluates the sensors at the state it starts from; the very last needs a forward.
-                qpos[k] = d.qpos
-                if final and k == steps.size - 1:
+                qpos[k] = qpos_now
+                if k == forward_at:
                     mujoco.mj_forward(m, d)
                 else:
                     mujoco.mj_step(m, d)
-                sensors[k] = d.sensordata[:6]
+                sensors[k] = sensors_now
                 violation[k] = d.efc_pos[:n_eq]
                 if warnings:
                     qpos, sensors, violation = qpos[:k + 1], sensors[:k + 1], violation[:k + 1]
