@@ -96,9 +96,11 @@ def campaign_row(seed: int, label: str, work: Path) -> dict:
     design, folder, name, truth, player, chain, target = _setting(seed, label, work, "campaign")
     tones = label != "run-up through the modes"
     started = time.perf_counter()
+    # the table's numbers are the summary's: no report's figures, and the series kept as .npy, not as CSV text
+    # (the same summary but its files' names: tests/test_reliability_loop.py)
     summary = run_campaign(folder / "campaign", design, player, target, chain_table=chain,
-                           settings=CampaignSettings(), progress=lambda m: None, report=False)   # the table's
-    assert not (folder / "campaign" / "report.html").exists()      # numbers are the summary's: no figures
+                           settings=CampaignSettings(), progress=lambda m: None, report=False, data_format="npy")
+    assert not (folder / "campaign" / "report.html").exists()
     wall = time.perf_counter() - started
     plays = summary["plays"]
     if tones:
@@ -163,7 +165,7 @@ if __name__ == "__main__":
               "channel's RMS error and smallest TRAC (the run-up); the design's own plan is the design's exact plan "
               "played on the same machine, for comparison (the loop may play it too when it predicts it does "
               "better). Machines drawn from the example tolerances with seeds 201-206, none used in "
-              "development. A campaign's seconds are its wall time where the docs build runs it, beside the "
+              "development. A campaign's seconds are its wall time where the docs build runs it (its series kept as .npy), beside the "
               "other untimed validation scripts and the gallery, its campaigns side by side on the machine's cores."]
     (out / "campaigns.md").write_text("\n".join(lines) + "\n")
     (out / "campaigns.json").write_text(json.dumps(rows, indent=1, default=float))
