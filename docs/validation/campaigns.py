@@ -165,8 +165,9 @@ if __name__ == "__main__":
               "channel's RMS error and smallest TRAC (the run-up); the design's own plan is the design's exact plan "
               "played on the same machine, for comparison (the loop may play it too when it predicts it does "
               "better). Machines drawn from the example tolerances with seeds 201-206, none used in "
-              "development. A campaign's seconds are its wall time where the docs build runs it (its series kept as .npy), beside the "
-              "other untimed validation scripts and the gallery, its campaigns side by side on the machine's cores."]
+              "development. A campaign's seconds are its wall time where the docs build runs it (its series kept "
+              "as .npy), beside the other untimed validation scripts and the gallery, its campaigns side by side on "
+              "the machine's cores."]
     (out / "campaigns.md").write_text("\n".join(lines) + "\n")
     (out / "campaigns.json").write_text(json.dumps(rows, indent=1, default=float))
     from matplotlib.figure import Figure
