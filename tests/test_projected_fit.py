@@ -60,3 +60,22 @@ def test_the_projected_fit_keeps_to_its_evaluations():
     fit = projected_least_squares(counted, jacobian, z0, bounds=bounds, xtol=1e-12, ftol=1e-14, max_nfev=5)
     assert fit.nfev <= 5 and calls[0] <= 5
     np.testing.assert_array_equal(fit.jac, jacobian(fit.x))
+
+
+def test_the_jacobians_squared_norm_is_numpys_for_every_memory_order_and_copies_no_f_ordered_array():
+    """``_squared_norm`` is ``np.vdot(a, a)`` to rounding whatever ``a``'s layout (C, F as the calibration builds its
+    Jacobian, a strided view), and on an F-ordered array it allocates nothing of the array's size (numpy's vdot
+    copies it to C order first)."""
+    import tracemalloc
+
+    from microvib.loop.projected_fit import _squared_norm
+    rng = np.random.default_rng(11)
+    c_order = rng.standard_normal((3000, 40))
+    f_order = np.asfortranarray(c_order)
+    for a in (c_order, f_order, c_order[::2, 1::3], f_order.T):
+        assert _squared_norm(a) == pytest.approx(float(np.sum(a * a)), rel=1e-13)
+    tracemalloc.start()
+    _squared_norm(f_order)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert peak < f_order.nbytes / 10
