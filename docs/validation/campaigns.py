@@ -90,11 +90,18 @@ def _setting(seed: int, label: str, work: Path, part: str):
             read_target(data / TARGETS[label], design.simulator.mount_point))
 
 
+def _cell(errors: dict, label: str) -> str:
+    """A play's cell of the table: its largest amplitude and phase errors on a tone table, its worst channel's
+    RMS error and smallest TRAC on the run-up."""
+    if label == "run-up through the modes":
+        return f"{errors['rms_error_pct']:.3g} % / {errors['trac_min']:.5f}"
+    return f"{errors['max_difference_pct']:.3g} % / {errors['max_phase_error_deg']:.3g}°"
+
+
 def campaign_row(seed: int, label: str, work: Path) -> dict:
     """One machine's campaign on one target: its row of the table, less the design's own plan
     (:func:`design_plan_errors`)."""
     design, folder, name, truth, player, chain, target = _setting(seed, label, work, "campaign")
-    tones = label != "run-up through the modes"
     started = time.perf_counter()
     # the table's numbers are the summary's: no report's figures, and the series kept as .npy, not as CSV text
     # (the same summary but its files' names: tests/test_reliability_loop.py)
@@ -103,10 +110,7 @@ def campaign_row(seed: int, label: str, work: Path) -> dict:
     assert not (folder / "campaign" / "report.html").exists()
     wall = time.perf_counter() - started
     plays = summary["plays"]
-    if tones:
-        cells = " → ".join(f"{p['max_difference_pct']:.3g} % / {p['max_phase_error_deg']:.3g}°" for p in plays)
-    else:
-        cells = " → ".join(f"{p['rms_error_pct']:.3g} % / {p['trac_min']:.5f}" for p in plays)
+    cells = " → ".join(_cell(p, label) for p in plays)
     cal = summary["calibration"]
     fitted = {p["name"]: p["fitted"] for p in cal["parameters"]}
     m = truth.machine
@@ -127,11 +131,7 @@ def design_plan_errors(seed: int, label: str, work: Path) -> dict:
     loop = ClosedLoop(model_rig(design, chain), player, target, CampaignSettings())
     d_time, d_drive = loop.plan(loop.design_rig, loop.target_duration())
     base = loop.play(d_time, d_drive, index=0, kind="design plan").errors
-    if label != "run-up through the modes":
-        cell = f"{base['max_difference_pct']:.3g} % / {base['max_phase_error_deg']:.3g}°"
-    else:
-        cell = f"{base['rms_error_pct']:.3g} % / {base['trac_min']:.5f}"
-    return {"design_plan": base, "design_cell": cell}
+    return {"design_plan": base, "design_cell": _cell(base, label)}
 
 
 if __name__ == "__main__":
