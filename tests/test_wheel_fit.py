@@ -1,4 +1,6 @@
-"""The wheel from its records: record files, whirl physics, synthesis, and the fit against wheels whose truth we know."""
+"""The wheel from its records: record files, synthesis, the ladder's statistics, and the fit against wheels whose
+truth we know. The fit's validation on a wheel that obeys physics it did not write (a rotor integrated in MuJoCo)
+is in tests/test_wheel_engine_fit.py; these wheels are synthesised from the modal form itself, the quick check."""
 
 from __future__ import annotations
 
@@ -10,7 +12,9 @@ from scipy import signal
 
 from microvib.disturbance.wheel import Harmonics, SpeedProfile, WheelModel
 from microvib.disturbance.wheel_fit import fit_wheel
-from microvib.disturbance.wheel_modes import BroadbandFloor, WheelMode, amplification, whirl_frequency
+from microvib.disturbance.wheel_ladder import rice_fit, weighted_exponential_sf
+from microvib.disturbance.wheel_modes import amplification, whirl_frequency
+from microvib.disturbance.wheel_rotor import RotorOnMount, RotorWheel
 from microvib.disturbance.wheel_synthesis import measure, tachometer
 from microvib.errors import InputFileError, ModelError
 from microvib.files.wheel_file import load_wheel, wheel_toml
@@ -19,20 +23,22 @@ from microvib.files.wheel_records import WheelRecord, read_record, read_records,
 CENTRE = np.array([0.0, 0.0, 0.05])
 
 
+ROTOR = RotorOnMount.from_modes(mass=4.0, transverse_inertia=0.04, polar_inertia=0.044, radial_hz=320.0,
+                                radial_damping=0.02, axial_hz=170.0, axial_damping=0.025, rocking_hz=90.0,
+                                rocking_damping=0.02)
+
+
 def truth_wheel(seed=3):
-    """A wheel with non-integer harmonics, a splitting rocking mode and an axial mode (seeded)."""
+    """A rotor on its mount with non-integer harmonics, a splitting rocking mode, radial and axial modes (seeded),
+    as the modal form that holds it exactly (:meth:`RotorOnMount.wheel_modes`)."""
     rng = np.random.default_rng(seed)
     ph = lambda n: rng.uniform(0, 2 * np.pi, n)  # noqa: E731
     radial = Harmonics(np.array([1.0, 2.0, 2.73, 4.0, 5.41]), np.array([7e-6, 1.2e-6, 1.0e-6, 8e-7, 6e-7]), ph(5))
     axial = Harmonics(np.array([1.0, 2.73, 3.6]), np.array([2e-6, 9e-7, 7e-7]), ph(3))
     rock = Harmonics(np.array([1.0, 2.0, 5.41]), np.array([3e-6, 5e-7, 3e-7]), ph(3))
-    modes = (WheelMode("forward_whirl", 90.0, 0.02, {"radial_force": 5.0, "rocking_moment": 6.0}, 1.1),
-             WheelMode("backward_whirl", 90.0, 0.02, {"radial_force": 3.0, "rocking_moment": 4.0}, 1.1),
-             WheelMode("axial", 170.0, 0.025, {"axial_force": 5.0}))
-    floor = BroadbandFloor(np.array([1.0, 2500.0]), {"radial_force": np.full(2, 5e-3), "axial_force": np.full(2, 5e-3),
-                                                     "rocking_moment": np.full(2, 2e-3)})
-    return WheelModel({"radial_force": radial, "axial_force": axial, "rocking_moment": rock}, SpeedProfile(0, 0),
-                      np.array([0.0, 0.0, 1.0]), CENTRE, np.zeros(3), modes, floor), rng
+    physical = RotorWheel(ROTOR, {"radial_force": radial, "axial_force": axial, "rocking_moment": rock},
+                          {"radial_force": 5e-3, "axial_force": 5e-3, "rocking_moment": 2e-3}, CENTRE)
+    return physical.wheel_model(), rng
 
 
 @pytest.fixture(scope="module")
@@ -46,6 +52,43 @@ def ladder_fit():
     return wheel, fit_wheel(recs, axis=(0, 0, 1), centre=CENTRE)
 
 
+def test_the_saddlepoint_tail_of_a_weighted_sum_of_exponentials():
+    """Against the exact laws, deep into the tail: equal weights, the gamma law; distinct weights, the
+    hypoexponential law ``sum_i prod_(k != i) w_i / (w_i - w_k) exp(-s / w_i)``."""
+    from scipy import stats
+
+    for k in (1, 3, 20):
+        for s_ in (3.0, 6.0, 12.0):
+            exact = stats.gamma(k, scale=1 / k).sf(s_)
+            assert weighted_exponential_sf([s_], np.full((k, 1), 1 / k))[0] == pytest.approx(exact, rel=0.03)
+    w = np.array([0.5, 0.3, 0.1, 0.06, 0.04])
+    for s_ in (3.0, 5.0, 8.0, 12.0, 20.0):
+        exact = sum(np.prod([wi / (wi - wk) for k, wk in enumerate(w) if k != i]) * np.exp(-s_ / wi)
+                    for i, wi in enumerate(w))
+        assert weighted_exponential_sf([s_], w[:, None])[0] == pytest.approx(exact, rel=0.05)
+
+
+def test_the_rice_fit_is_unbiased_where_segments_are_near_the_noise():
+    """A harmonic at a ladder SNR of about 10 whose segments range from far under the noise to well over it: the
+    Rice likelihood's C is unbiased and its standard error is the scatter (a least-squares fit of |P| is biased
+    up by the noise-dominated segments)."""
+    rng = np.random.default_rng(1)
+    m = np.geomspace(0.05, 1.0, 20) ** 2
+    sigma = np.full(20, 0.05)
+    estimates, sigmas, naive = [], [], []
+    for _ in range(1500):
+        p = 0.6 * m * np.exp(1j * rng.uniform(0, 2 * np.pi, 20)) + sigma * (rng.standard_normal(20)
+                                                                              + 1j * rng.standard_normal(20))
+        c, sd, snr, _ = rice_fit(np.abs(p), m, sigma)
+        estimates.append(c)
+        sigmas.append(sd)
+        naive.append(np.sum(np.abs(p) * m) / np.sum(m * m))
+    assert snr == pytest.approx(0.6 * np.sqrt(np.sum(m**2)) / 0.05, rel=0.2)
+    assert np.mean(estimates) == pytest.approx(0.6, rel=0.01)
+    assert np.std(estimates) == pytest.approx(np.mean(sigmas), rel=0.1)
+    assert np.mean(naive) > 0.6 * 1.015                    # what the Rice law removes
+
+
 def test_whirl_branches_obey_the_rotor_equation():
     """f_fw f_bw = f0^2 and f_fw - f_bw = a nu: the two roots of w^2 - a Omega w - w0^2 = 0."""
     nu = np.linspace(0, 60, 7)
@@ -57,21 +100,15 @@ def test_whirl_branches_obey_the_rotor_equation():
         np.testing.assert_allclose(w**2 - 1.3 * 2 * np.pi * nu * w - (2 * np.pi * 80) ** 2, 0, atol=1e-6)
 
 
-def test_amplification_is_one_far_from_the_mode_and_one_plus_gain_at_it():
-    m = (WheelMode("axial", 100.0, 0.02, {"axial_force": 4.0}),)
-    assert abs(amplification(m, "axial_force", 100.0, 10.0) - 5.0) < 1e-12
-    assert abs(abs(amplification(m, "axial_force", 10.0, 10.0)) - 1) < 0.01
-    assert abs(abs(amplification(m, "axial_force", 1000.0, 10.0)) - 1) < 0.01
-    assert amplification(m, "radial_force", 100.0, 10.0) == 1.0
-
-
 def test_synthesised_floor_has_its_asd_and_tones_their_amplitude():
     wheel, rng = truth_wheel()
     t, w, sp, _ = measure(wheel, duration=20.0, rate=4000.0, rng=rng, speed_rpm=1500.0)
     local = w[:, 2]                                        # Fz: axial force only (axis z)
     f, p = signal.welch(local, fs=4000.0, nperseg=4096)
-    band = (f > 400) & (f < 1500)                          # far from tones and modes
-    assert np.mean(p[band]) == pytest.approx(5e-3**2, rel=0.05)
+    band = (f > 400) & (f < 1500)                          # far from tones, above the axial mode
+    model = wheel.floor.at("axial_force", f[band], wheel.modes, 25.0) ** 2
+    assert np.mean(p[band] / model) == pytest.approx(1.0, rel=0.05)
+    assert np.mean(model) < 0.2 * 5e-3**2                   # the mount passes little of the source up there
     omega = 1500 * np.pi / 30
     amp = abs(np.fft.rfft(local * np.hanning(local.size))[int(round(omega / (2 * np.pi) * 20))]) / (local.size / 4)
     gain = abs(amplification(wheel.modes, "axial_force", omega / (2 * np.pi), omega / (2 * np.pi)))
@@ -96,16 +133,37 @@ def test_fit_coefficients_modes_and_waterfall(ladder_fit):
             got = next(x for x in fit.harmonics if abs(x.order - h) < 0.005)
             assert got.coefficient[name] == pytest.approx(c, rel=max(0.02, 3 * got.coefficient_sigma[name] / c))
     kinds = {m.kind: m for m in fit.modes}
-    assert set(kinds) == {"forward_whirl", "backward_whirl", "axial"}
-    assert kinds["forward_whirl"].frequency == pytest.approx(90.0, rel=0.01)
-    assert kinds["forward_whirl"].gyroscopic == pytest.approx(1.1, rel=0.05)
-    assert kinds["axial"].frequency == pytest.approx(170.0, rel=0.01)
+    assert set(kinds) == {"forward_whirl", "backward_whirl", "radial", "axial"}
+    assert {kinds[k].transmission for k in ("forward_whirl", "backward_whirl")} == {"rotor"}
+    for kind, f0, zeta in (("forward_whirl", 90.0, 0.02), ("backward_whirl", 90.0, 0.02), ("radial", 320.0, 0.02),
+                           ("axial", 170.0, 0.025)):
+        assert kinds[kind].frequency == pytest.approx(f0, rel=0.01)
+        assert kinds[kind].damping == pytest.approx(zeta, rel=0.2)
+    assert kinds["forward_whirl"].gyroscopic == pytest.approx(1.1, rel=0.02)
     for c in fit.channels:
         measured, model = fit.band_rms(c)
-        assert np.max(np.abs(model / measured - 1)) < 0.10, c
+        expected = _truth_band_rms(wheel, fit, c)
+        # the fitted model against the wheel's own band RMS (what the records scatter about), and against the records:
+        # no further from them than the truth is (a lightly damped whirl's floor scatters by several percent a record)
+        assert np.max(np.abs(model / expected - 1)) < 0.05, c
+        assert np.max(np.abs(model / measured - 1)) < max(0.10, 1.5 * np.max(np.abs(expected / measured - 1))), c
     # the purely empirical model misses the crossings by more
     measured, empirical = fit.band_rms("radial_force", empirical=True)
     assert np.max(np.abs(empirical / measured - 1)) > 0.10
+
+
+def _truth_band_rms(wheel, fit, channel):
+    """The true wheel's band RMS of ``channel`` at each of the fit's speeds: its tones and its floor over the band."""
+    f = np.linspace(fit.band[0], fit.band[1], 20001)
+    axes = 2 if channel in ("radial_force", "rocking_moment") else 1
+    out = []
+    for nu in fit.speeds_hz:
+        hm = wheel.channels.get(channel)
+        tones = sum(axes * (c * (2 * np.pi * nu) ** 2 * abs(amplification(wheel.modes, channel, h * nu, nu))) ** 2 / 2
+                    for h, c in zip(hm.orders, hm.coefficients) if fit.band[0] <= h * nu <= fit.band[1])
+        floor = axes * np.trapezoid(wheel.floor.at(channel, f, wheel.modes, nu) ** 2, f)
+        out.append(np.sqrt(tones + floor))
+    return np.array(out)
 
 
 def test_fit_written_and_read_back_reproduces_the_model(ladder_fit, tmp_path):

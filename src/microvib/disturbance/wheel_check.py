@@ -2,7 +2,8 @@
 
 The record (:class:`~microvib.files.wheel_records.WheelRecord`, constant speed) is in the table's frame about its
 origin. Its tones are fitted at the wheel's harmonic frequencies (:func:`~.spectrum.extract_tones`), each with
-its own standard error from the record's residual. The wheel's angle at the record's start is unknown, so
+its own standard error from the record's floor around it (:func:`local_tone_noise`: near a mode the floor is many
+times its mean, and so is a tone's uncertainty there). The wheel's angle at the record's start is unknown, so
 amplitudes are compared, not phases. For a simulator's measurement the record is first carried onto the
 simulator as the wheel model places it: forces and moments about the wheel's centre on the wheel's axes, then
 onto {B}'s axes (the wheel frame built the same way from each spin axis) and about the mount point,
@@ -26,7 +27,7 @@ class ToneCheck:
 
     frequencies: np.ndarray
     record: np.ndarray           # (k, 6)
-    record_sigma: np.ndarray     # (6,)
+    record_sigma: np.ndarray     # (k, 6) each tone's standard error per quadrature, from the floor around it
     other: np.ndarray            # (k, 6)
 
     def rows(self, min_snr: float = 10.0):
@@ -34,11 +35,36 @@ class ToneCheck:
         out = []
         for k, f in enumerate(self.frequencies):
             for c in range(6):
-                a, s = self.record[k, c], self.record_sigma[c]
+                a, s = self.record[k, c], self.record_sigma[k, c]
                 if np.isfinite(a) and a > min_snr * s:
                     out.append((float(f), c, float(a), float(s), float(self.other[k, c]),
                                 float(100 * (self.other[k, c] / a - 1))))
         return out
+
+
+def local_tone_noise(time, signal, frequencies, lines: int = 12):
+    """Each tone's standard error per quadrature (k, 6) in a record ``signal`` (n, 6) of ``time`` (n,): ``sqrt(S / T)``
+    with ``S`` the mean Welch PSD over ``lines`` lines either side of it, the tones' own lines left out; where the
+    floor is flat this is the least-squares fit's own error, near a mode it is the mode's."""
+    from scipy import signal as sps
+
+    time, signal = np.asarray(time, float), np.nan_to_num(np.asarray(signal, float))
+    fs, duration = 1.0 / (time[1] - time[0]), time[-1] - time[0]
+    nperseg = int(2 ** np.floor(np.log2(max(time.size / 4, 64))))
+    f, p = sps.welch(signal, fs=fs, window="hann", nperseg=nperseg, noverlap=nperseg // 2, axis=0)
+    df = f[1] - f[0]
+    centre = np.round(np.asarray(frequencies, float) / df).astype(int)
+    cut = np.zeros(f.size, bool)
+    for k in centre:
+        cut[max(k - 3, 0):k + 4] = True
+    out = np.empty((centre.size, signal.shape[1]))
+    for n, k in enumerate(centre):
+        around = np.arange(max(k - lines - 3, 0), min(k + lines + 4, f.size))
+        around = around[~cut[around]]
+        if around.size == 0:
+            around = np.arange(max(k - 3 * lines, 0), min(k + 3 * lines, f.size))
+        out[n] = np.sqrt(np.mean(p[around], axis=0) / duration)
+    return out
 
 
 def model_at_speed(model, speed_rpm: float):
@@ -67,7 +93,8 @@ def check_model(record, model, *, spin_axis, centre) -> ToneCheck:
                        position=np.asarray(centre, float), mount_point=np.zeros(3))
     tones = wheel_tone_table(on_table)
     wrench = np.nan_to_num(record.wrench)
-    measured, sigma = extract_tones(record.time, wrench, tones.frequencies, return_noise=True)
+    measured = extract_tones(record.time, wrench, tones.frequencies)
+    sigma = local_tone_noise(record.time, wrench, tones.frequencies)
     other = tones.amplitudes.copy()
     if not record.has_axial_moment:
         measured[:, 5], other[:, 5] = np.nan, np.nan
@@ -79,7 +106,8 @@ def check_simulator(record, model, time, measured, *, spin_axis, centre, window=
     rpm = float(np.mean(record.speed)) * 30 / np.pi
     tones = wheel_tone_table(model_at_speed(model, rpm))
     carried = record_in_simulator(record, spin_axis=spin_axis, centre=centre, model=model)
-    ref, sigma = extract_tones(record.time, carried, tones.frequencies, return_noise=True)
+    ref = extract_tones(record.time, carried, tones.frequencies)
+    sigma = local_tone_noise(record.time, carried, tones.frequencies)
     got = extract_tones(time, measured, tones.frequencies, window=window)
     ref = np.abs(ref)
     if not record.has_axial_moment:

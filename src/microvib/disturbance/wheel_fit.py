@@ -3,29 +3,28 @@
 Steps (each with its own module's derivation):
 
 1. segments of one speed and their spectra in the wheel's frame (:mod:`.wheel_spectra`);
-2. **harmonic numbers** from the data: every narrow, significant peak of every segment gives an order
-   ``f / nu`` (its frequency refined on a zero-padded spectrum; a run's segment is searched in the wheel's
-   angle); orders that recur in a channel, within ``ORDER_TOLERANCE``, are one, and channels' orders that
-   agree within three standard errors are one harmonic. One seen in at least ``MIN_SEGMENTS`` segments
-   and a ``MIN_CONFIDENCE`` share of those whose band holds it is kept; the confidence is that share. A
-   peak at a mode does not recur at one order, so it makes no harmonic;
-3. each harmonic's phasor in every segment by least squares at its known frequency (constant speed,
+2. **the floor and the modes**, first from the floors alone: every segment's PSD with its narrow peaks cut
+   (:mod:`.wheel_mode_fit`); the model's floor at every speed is then known, modes included;
+3. **harmonics over the whole ladder** (:mod:`.wheel_ladder`): every channel's orders searched in the wheel's
+   angle across all segments at once, against that floor, with a stated false-alarm chance
+   (``FALSE_HARMONIC`` per channel); a harmonic found in one channel sought in the others at its order
+   (``FALSE_CHANNEL`` each); orders of different channels that agree within three standard errors are one
+   harmonic. Each harmonic's phasor in every segment by least squares at its known frequency (constant speed,
    :func:`~microvib.disturbance.spectrum.extract_tones`) or in the wheel's angle (a run,
-   :func:`~microvib.disturbance.order_tracking.track_orders`); a rotating channel's amplitude is its forward
-   circular component ``(P_2 - i P_1) / 2``; each amplitude's standard error is ``sqrt(S / T)`` with ``S`` the
-   floor's PSD at the tone (over ``sqrt 2`` for a rotating channel's two axes, times
-   :func:`tracking_noise_factor` for a run);
-4. **modes and floor** from the segments' floors (:mod:`.wheel_mode_fit`), the modes' damping and gains
-   then refitted to the harmonics where they cross the modes
-   (:func:`~.wheel_mode_fit.refine_with_tones`);
-5. **coefficients**: ``|P_j| = C Omega_j^2 |A_c(h nu_j, nu_j)|`` by weighted linear least squares over
-   the segments where the harmonic does not meet a mode (where the modes change its amplitude by less
-   than ``CLEAR_OF_MODES``, a half), with the
-   standard error scaled by the reduced chi-square when it exceeds 1. The purely empirical ``C`` (all
-   speeds, no modes) is kept beside it. A channel keeps a harmonic only where the data show it
-   (:func:`_present`: ``MIN_SNR`` standard errors out in ``MIN_SEGMENTS`` segments, and beyond noise over
-   all of them at a false-alarm chance of ``FALSE_CHANNEL``): nothing is invented where they show nothing. Phases relative to the harmonic's strongest channel are the circular mean over speeds of the
-   phasors with the modes' phase taken out.
+   :func:`~microvib.disturbance.order_tracking.track_orders`), all harmonics together; a rotating channel's
+   amplitude is its forward circular component ``(P_2 - i P_1) / 2``; its standard error per quadrature
+   ``sqrt(S / T)`` with ``S`` the floor's PSD at the tone (over ``sqrt 2`` for a rotating channel's two axes,
+   times :func:`tracking_noise_factor` for a run). Segments where two harmonics lie closer than
+   ``CROWDED`` of a resolution cell are left out of both;
+4. **the modes again, with the harmonics**: the floors with every harmonic's lines cut and the harmonics'
+   amplitudes where they stand out, fitted together, both transmissions of the whirls tried
+   (:func:`~.wheel_mode_fit.fit_modes`); then one more search, on what the harmonics found leave
+   (a harmonic hidden beside a stronger one), and the modes once more if it finds any;
+5. **coefficients**: ``|P_j| ~ Rice(C Omega_j^2 |T_c(h nu_j, nu_j)|, sigma_j)`` over every segment, ``C`` its
+   maximum-likelihood value with its standard error (:func:`~.wheel_ladder.rice_fit`), and the ladder SNR
+   ``C sqrt(sum m_j^2 / sigma_j^2)``. The purely empirical ``C`` (no modes) is kept beside it. Phases
+   relative to the harmonic's strongest channel are the circular mean over speeds of the phasors with the
+   modes' phase taken out.
 """
 
 from __future__ import annotations
@@ -33,30 +32,31 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-
 from scipy import signal, stats
 
 from .order_tracking import track_orders
 from .spectrum import extract_tones
-from .wheel import CHANNEL_NAMES, Harmonics, SpeedProfile, WheelModel
-from .wheel_mode_fit import fit_modes, refine_with_tones
+from .wheel import CHANNEL_AXES, CHANNEL_NAMES, ROTATING_CHANNELS, Harmonics, SpeedProfile, WheelModel
+from .wheel_ladder import FALSE_CHANNEL, FALSE_HARMONIC, OrderSpectra, rice_fit, search_cells, search_orders, \
+    weighted_exponential_sf
+from .wheel_mode_fit import fit_modes, series_channel
 from .wheel_modes import amplification
-from .wheel_spectra import (floor_of, in_angle, log_bands, narrow_peaks, refine_peak, segments_of, spectrum,
-                            welch_length, zoomed_spectrum)
+from .wheel_spectra import floor_of, in_angle, log_bands, narrow_peaks, segments_of, spectrum, welch_length
 
-ORDER_TOLERANCE = 0.01
 MIN_SEGMENTS = 3
-MIN_CONFIDENCE = 0.3
-MIN_SNR = 3.0
-#: Chance that noise alone puts a harmonic on a channel (see :func:`_present`).
-FALSE_CHANNEL = 1e-4
-CLEAR_OF_MODES = 0.5
-#: Axes of the wheel frame that make each channel (a rotating channel has two).
-CHANNEL_AXES = {"radial_force": (0, 1), "axial_force": (2,), "rocking_moment": (3, 4), "axial_moment": (5,)}
-_GROUP = {axis: CHANNEL_NAMES.index(c) for c, axes in CHANNEL_AXES.items() for axis in axes}
-#: A harmonic is sought in a channel it was not seen in only when no other harmonic lies this near in order.
-NEIGHBOUR_ORDER = 0.05
+#: Two harmonics closer in a segment than this share of its resolution cell ``1 / revolutions`` are fitted
+#: together there, but their phasors in that segment are not used.
+CROWDED = 0.75
+#: Orders of two channels that agree within this many combined standard errors are one harmonic.
+SAME_ORDER_SIGMAS = 3.0
+#: A harmonic's share of segments where it stands this many standard errors out is its ``confidence``.
+SEGMENT_SNR = 3.0
 _BANDS_PER_DECADE = 150
+_MODEL_GRID = 4000          # log-spaced frequencies on which the floor model is tabulated per segment
+_LOCAL = 40                 # Welch lines either side of the measured floor's local ratio to the model
+_CUT_LINES = 4              # lines of the coarse Welch spectrum cut either side of a harmonic from the floor
+
+__all__ = ["CHANNEL_AXES", "FittedHarmonic", "WheelFit", "fit_wheel", "tracking_noise_factor"]
 
 
 @dataclass
@@ -65,15 +65,18 @@ class FittedHarmonic:
 
     order: float
     order_sigma: float
-    confidence: float
-    segments: int
+    confidence: float                                        # share of its segments where it stands 3 sigma out
+    segments: int                                            # how many
     coefficient: dict = field(default_factory=dict)          # channel -> C
     coefficient_sigma: dict = field(default_factory=dict)    # channel -> standard error of C
     empirical: dict = field(default_factory=dict)            # channel -> C of the purely empirical fit
     phase: dict = field(default_factory=dict)                # channel -> rad, relative
     amplitude: dict = field(default_factory=dict)            # channel -> (b,) measured amplitudes (NaN: none)
     amplitude_sigma: dict = field(default_factory=dict)      # channel -> (b,)
-    reduced_chi2: dict = field(default_factory=dict)         # channel -> misfit of C Omega^2 |A| per degree of freedom
+    reduced_chi2: dict = field(default_factory=dict)         # channel -> misfit of the Rice law per segment
+    snr: dict = field(default_factory=dict)                  # channel -> ladder SNR
+    false_alarm: dict = field(default_factory=dict)          # channel -> chance noise alone gives its statistic
+    searched: tuple = ()                                     # channels whose own search found it
 
 
 @dataclass
@@ -88,9 +91,11 @@ class WheelFit:
     channels: list
     frequency: np.ndarray            # (m,) Welch lines [Hz]
     psd: dict                        # channel -> (b, m) measured PSD per axis
-    floor_psd: dict                  # channel -> (b, m) the floor, peaks cut
+    floor_psd: dict                  # floor series (an axial channel, a rotating one's "+" and "-") -> (b, m') peaks cut
     findings: list
     seconds: float = 0.0
+    thresholds: dict = field(default_factory=dict)    # channel -> false-alarm threshold per order of its search
+    floor_frequency: np.ndarray = None                # (m',) the lines of floor_psd [Hz] (finer than frequency's)
 
     @property
     def modes(self):
@@ -154,30 +159,29 @@ def tracking_noise_factor(n: int = 4096) -> float:
     return float(np.sqrt(n * (inv @ t.T @ ((w**2)[:, None] * t) @ inv)[0, 0]))
 
 
-def _present(amp, sigma) -> bool:
-    """Whether a harmonic is on a channel: it stands ``MIN_SNR`` standard errors out in ``MIN_SEGMENTS``
-    segments, and its amplitudes together are beyond noise. In noise alone each segment's forward
-    amplitude is Rayleigh with ``sigma`` per quadrature, so ``sum |P|^2 / sigma^2`` is chi-square with two
-    degrees of freedom a segment; it must exceed that law's ``1 - FALSE_CHANNEL`` quantile."""
-    ok = np.isfinite(amp) & (sigma > 0)
-    if np.sum(amp[ok] > MIN_SNR * sigma[ok]) < MIN_SEGMENTS:
-        return False
-    return bool(np.sum((amp[ok] / sigma[ok]) ** 2) > stats.chi2.isf(FALSE_CHANNEL, 2 * np.sum(ok)))
-
-
 def _steady(seg) -> bool:
     return bool(np.ptp(np.gradient(seg.angle, seg.time)) <= 2e-3 * 2 * np.pi * seg.speed_hz)
 
 
 def _phasors(seg, orders):
-    """(k, 6) phasors of the harmonics ``orders`` in a segment: at their frequencies (steady) or in angle (a run)."""
-    speed = np.gradient(seg.angle, seg.time)
+    """``(phasors (k, 6) referred to the wheel's angle, the samples they make (n, 6))`` of the harmonics ``orders``
+    in a segment: at their frequencies (steady) or in angle (a run)."""
     local = np.nan_to_num(seg.local)
+    t = seg.time - seg.time[0]
     if _steady(seg):
-        return extract_tones(seg.time - seg.time[0], local, orders * seg.speed_hz, return_noise=False) \
-            * np.exp(-1j * orders * seg.angle[0])[:, None]
+        p = extract_tones(t, local, orders * seg.speed_hz, return_noise=False)
+        arg = 2 * np.pi * np.outer(t, orders * seg.speed_hz)
+        made = np.sin(arg) @ p.real + np.cos(arg) @ p.imag
+        return p * np.exp(-1j * orders * seg.angle[0])[:, None], made
+    speed = np.gradient(seg.angle, seg.time)
     track = track_orders(seg.time, local, seg.angle, speed, orders, speed_step=np.ptp(speed) * 1.01 + 1e-9)
-    return track.phasors[0]
+    p = track.phasors[0]
+    # what they make, each as its phasor at the middle speed scaled as Omega^2 across the segment
+    scale = (speed / track.speed[0]) ** 2
+    arg = np.outer(seg.angle, orders)
+    made = (scale[:, None] * np.sin(arg)) @ np.nan_to_num(p.real) + (scale[:, None] * np.cos(arg)) @ np.nan_to_num(
+        p.imag)
+    return p, made
 
 
 def _channel_phasor(p, channel):
@@ -185,68 +189,237 @@ def _channel_phasor(p, channel):
     return (p[..., axes[1]] - 1j * p[..., axes[0]]) / 2 if len(axes) == 2 else p[..., axes[0]]
 
 
-def find_harmonics(segments, spectra, band, rate):
-    """``[(order, sigma, confidence, segments, channels seen in)]`` of the orders that recur (the module's step 2),
-    clustered channel by channel and merged where channels agree within their uncertainty. A steady segment
-    is searched in its spectrum; a run's segment in its spectrum in the wheel's angle
-    (:func:`~.wheel_spectra.in_angle`), where its harmonics do not smear as their frequency sweeps."""
-    found = []
-    for j, (seg, sp) in enumerate(zip(segments, spectra)):
-        nu = seg.speed_hz
-        if _steady(seg):
-            per_rev, data, orders, psd, dof = rate / nu, np.nan_to_num(seg.local), sp.frequency / nu, sp.psd, sp.dof
+class _FloorModel:
+    """The fitted floor and modes tabulated per segment: ``psd(channel, f, j)`` per axis and ``gain(channel, f, j)``,
+    ``Omega_j^2 |T_c|``, for the ladder's statistics.
+
+    With the measured floors (``frequency`` (m,), ``floors[c]`` (b, m)), the model's PSD is corrected by their
+    local ratio to it, a running mean over ``2 _LOCAL + 1`` Welch lines: where the model misses the floor (at a
+    mode's sharp peak, say), the noise a harmonic is judged against is still the one measured there."""
+
+    def __init__(self, mode_fit, speeds, band, frequency=None, floors=None):
+        self.fit, self.speeds = mode_fit, speeds
+        self.grid = np.geomspace(band[0], band[1], _MODEL_GRID)
+        self.frequency, self.floors = frequency, floors
+        self._cache = {}
+
+    def _table(self, channel, j):
+        key = (channel, j)
+        if key not in self._cache:
+            nu = self.speeds[j]
+            name = _forward(channel)
+            branch = series_channel(name)[1]
+            psd = self.fit.floor.at(channel, self.grid, self.fit.modes, nu, branch) ** 2
+            gain = (2 * np.pi * nu) ** 2 * np.abs(amplification(self.fit.modes, channel, self.grid, nu))
+            ratio = None
+            if self.floors is not None and name in self.floors:
+                inside = (self.frequency >= self.grid[0]) & (self.frequency <= self.grid[-1])
+                f = self.frequency[inside]
+                model = self.fit.floor.at(channel, f, self.fit.modes, nu, branch) ** 2
+                local = self.floors[name][j][inside] / np.maximum(model, 1e-300)
+                valid = np.isfinite(local)                  # the harmonics' lines are gaps in the floor
+                kernel = np.ones(2 * _LOCAL + 1)
+                total = np.convolve(np.pad(np.where(valid, local, 0.0), _LOCAL, mode="edge"), kernel, mode="valid")
+                count = np.convolve(np.pad(valid.astype(float), _LOCAL, mode="edge"), kernel, mode="valid")
+                smooth = np.where(count > 0, total / np.maximum(count, 1), 1.0)
+                ratio = (np.log(f), np.log(np.maximum(smooth, 1e-300)))
+            self._cache[key] = (np.log(np.maximum(psd, 1e-300)), np.log(np.maximum(gain, 1e-300)), ratio)
+        return self._cache[key]
+
+    def psd(self, channel, f, j):
+        """The floor's PSD [per Hz] at ``f`` in segment ``j`` under what a harmonic of ``channel`` is judged
+        against: for a rotating channel its forward branch (:func:`~.wheel_mode_fit.series_channel`)."""
+        table = self._table(channel, j)
+        out = np.interp(np.log(f), np.log(self.grid), table[0])
+        if table[2] is not None:
+            out = out + np.interp(np.log(f), *table[2])
+        return np.exp(out)
+
+    def gain(self, channel, f, j):
+        return np.exp(np.interp(np.log(f), np.log(self.grid), self._table(channel, j)[1]))
+
+
+def _forward(channel):
+    """The floor series a harmonic of ``channel`` is judged against: a rotating channel's forward branch."""
+    return channel + "+" if channel in ROTATING_CHANNELS else channel
+
+
+def _branch_spectra(segments, nperseg, channels):
+    """Per segment, each rotating channel's two-sided PSD of ``x_1 + i x_2`` at ``+f`` and ``-f`` on the Welch
+    lines: ``{"<c>+": (m,), "<c>-": (m,)}`` (one axis' PSD each where the floor is isotropic)."""
+    out = []
+    for seg in segments:
+        fs = 1.0 / (seg.time[1] - seg.time[0])
+        entry = {}
+        for c in channels:
+            if c not in ROTATING_CHANNELS:
+                continue
+            a, b = CHANNEL_AXES[c]
+            z = np.nan_to_num(seg.local[:, a]) + 1j * np.nan_to_num(seg.local[:, b])
+            _, p = signal.welch(z, fs=fs, window="hann", nperseg=nperseg, noverlap=nperseg // 2,
+                                return_onesided=False)
+            k = np.arange(nperseg // 2 + 1)
+            entry[c + "+"], entry[c + "-"] = p[k], p[(nperseg - k) % nperseg]
+        out.append(entry)
+    return out
+
+
+def _floors(spectra, branches, channels, cut_lines, cut=None):
+    """Each channel's PSD per axis (b, m), and the floor series (:func:`~.wheel_mode_fit.series_channel`: an axial
+    channel's PSD, a rotating one's two branches) with the lines ``cut_lines[j]`` (per segment) bridged."""
+    freq = spectra[0].frequency
+    psd, floors = {}, {}
+    for c in channels:
+        axes = CHANNEL_AXES[c]
+        psd[c] = np.stack([np.mean(sp.psd[:, axes], axis=1) for sp in spectra])
+        names = [c + "+", c + "-"] if c in ROTATING_CHANNELS else [c]
+        for name in names:
+            values = psd[c] if name == c else np.stack([b[name] for b in branches])
+            floors[name] = np.stack([floor_of(freq, values[j], cut_lines[j], gaps=True,
+                                              **({} if cut is None else {"cut": cut})) for j in range(len(spectra))])
+    return psd, floors
+
+
+def _band_floors(freq, floors, band, dof, n_speeds):
+    """Log-band means of the floor series and the weights ``1 / sigma`` [1/dB] of their ``10 log10``."""
+    edges = np.geomspace(band[0], band[1], int(_BANDS_PER_DECADE * np.log10(band[1] / band[0])) + 1)
+    lines = np.histogram(freq, edges)[0]
+    full = lines > 0
+    centres = np.sqrt(edges[:-1] * edges[1:])[full]
+    # each band's width as its mean of Welch lines sees it: its own and the Hann kernel's (a rectangle's of two
+    # lines in spread), in quadrature
+    widths = np.sqrt((edges[1:] - edges[:-1]) ** 2 + (2 * (freq[1] - freq[0])) ** 2)[full]
+    band_floor, weights = {}, {}
+    for name in floors:
+        means, held = zip(*(log_bands(freq, floors[name][j], edges, counts=True) for j in range(n_speeds)))
+        band_floor[name] = np.stack(means)[:, full]
+        # sigma of 10 log10 of a mean of the band's uncut Welch lines with `dof` each (one complex or real axis)
+        weights[name] = np.sqrt(dof * np.stack(held)[:, full] / 2) / 4.343
+    return centres, widths, band_floor, weights
+
+
+def _strong_lines(segments, spectra, band):
+    """Per segment, the Welch lines of its narrow, significant peaks (any axis): cut from the first floor. A run's
+    segment is searched in the wheel's angle, where a harmonic is narrow, and the lines its order sweeps across the
+    segment's speeds are cut."""
+    out = []
+    for seg, sp in zip(segments, spectra):
+        lines = set()
+        steady = _steady(seg)
+        if steady:
+            frequency, psd, dof, lo, hi = sp.frequency, sp.psd, sp.dof, band[0], band[1]
         else:
             per_rev, data = in_angle(seg)
             nperseg = sp.frequency.size * 2 - 2
-            orders, psd = signal.welch(data, fs=per_rev, window="hann", nperseg=nperseg, noverlap=nperseg // 2, axis=0)
-            psd[:, np.all(np.isnan(sp.psd), axis=0)] = np.nan
-            dof = sp.dof
-        dh = orders[1] - orders[0]
+            frequency, psd = signal.welch(data, fs=per_rev, window="hann", nperseg=nperseg, noverlap=nperseg // 2,
+                                          axis=0)
+            dof, lo, hi = sp.dof, band[0] / seg.speed_hz, band[1] / seg.speed_hz
+            speed = np.gradient(seg.angle, seg.time) / (2 * np.pi)
         for axis in range(6):
-            if np.all(np.isnan(psd[:, axis])):
+            if np.all(np.isnan(sp.psd[:, axis])):
                 continue
-            idx, ratio = narrow_peaks(orders, psd[:, axis], dof, (band[0] / nu, band[1] / nu))
-            if idx.size == 0:
-                continue
-            zoom = zoomed_spectrum(data[:, axis], per_rev)
-            for k, r in zip(idx, ratio):
-                found.append((refine_peak(zoom, orders[k], 1.5 * dh), float(r), j, _GROUP[axis]))
-    if not found:
-        return []
-    found = np.array(sorted(found))
-    speeds = np.array([s.speed_hz for s in segments])
-    clusters = []                # per channel: (order, sigma, segments hit, channel)
-    for group in np.unique(found[:, 3]).astype(int):
-        mine = found[found[:, 3] == group]
-        for g in np.split(mine, np.nonzero(np.diff(mine[:, 0]) > ORDER_TOLERANCE)[0] + 1):
-            order = float(np.average(g[:, 0], weights=g[:, 1]))
-            spread = np.sqrt(np.average((g[:, 0] - order) ** 2, weights=g[:, 1]))
-            clusters.append([order, float(spread / np.sqrt(g.shape[0])), set(g[:, 2].astype(int)),
-                             {CHANNEL_NAMES[group]}])
-    clusters.sort(key=lambda c: c[0])
-    # one harmonic where channels agree on its order within their uncertainty, or closer than a quarter of the
-    # order resolution of a typical segment (1 / its revolutions): two such orders cannot be fitted apart
-    revolutions = np.median([abs(s.angle[-1] - s.angle[0]) / (2 * np.pi) for s in segments])
-    resolution = 0.25 / revolutions
-    merged = []
-    for c in clusters:
-        last = merged[-1] if merged else None
-        if last is not None and not (last[3] & c[3]) and abs(c[0] - last[0]) < max(3 * np.hypot(c[1], last[1]),
-                                                                                     resolution, 2e-4):
-            n1, n2 = len(last[2]), len(c[2])
-            last[0] = (n1 * last[0] + n2 * c[0]) / (n1 + n2)
-            last[1] = float(np.hypot(n1 * last[1], n2 * c[1]) / (n1 + n2))
-            last[2] |= c[2]
-            last[3] |= c[3]
-        else:
-            merged.append(c)
-    out = []
-    for order, sigma, hits, detected in merged:
-        possible = np.sum((order * speeds >= band[0]) & (order * speeds <= band[1]))
-        confidence = len(hits) / max(possible, 1)
-        if len(hits) >= MIN_SEGMENTS and confidence >= MIN_CONFIDENCE:
-            out.append((order, sigma, float(min(confidence, 1.0)), len(hits), detected))
+            idx, _ = narrow_peaks(frequency, psd[:, axis], dof, (lo, hi))
+            if steady:
+                lines.update(int(i) for i in idx)
+            else:
+                lines.update(_swept_lines(frequency[idx], speed, sp.frequency))
+        out.append(np.array(sorted(lines), dtype=int))
     return out
+
+
+def _swept_lines(orders, speed, frequency):
+    """The lines of ``frequency`` (m,) that harmonics of ``orders`` sweep across a run's ``speed`` (n,) [rev/s]."""
+    df = frequency[1] - frequency[0]
+    out = set()
+    for h in np.atleast_1d(orders):
+        lo, hi = h * np.min(speed), h * np.max(speed)
+        out.update(range(int(np.floor(lo / df)), int(np.ceil(hi / df)) + 1))
+    return out
+
+
+def _harmonic_lines(segments, orders, frequency):
+    """Per segment, the lines of ``frequency`` that the harmonics ``orders`` hold: a steady segment's one line each,
+    a run's the range each sweeps."""
+    df = frequency[1] - frequency[0]
+    out = []
+    for seg in segments:
+        if _steady(seg):
+            out.append(np.unique(np.round(np.asarray(orders) * seg.speed_hz / df).astype(int)))
+        else:
+            speed = np.gradient(seg.angle, seg.time) / (2 * np.pi)
+            out.append(np.array(sorted(_swept_lines(orders, speed, frequency)), dtype=int))
+    return out
+
+
+def _merge(detections, resolution):
+    """One harmonic per order: detections of different channels within ``SAME_ORDER_SIGMAS`` combined standard
+    errors, or closer than ``CROWDED`` of the finest ``resolution`` (no segment could fit them apart), are one.
+    ``detections``: channel -> [(order, sigma, p, ...)]. Returns ``[(order, sigma, {channel: p})]`` ascending."""
+    rows = sorted((o, s, c, p) for c, found in detections.items() for o, s, p, *_ in found)
+    merged = []
+    for order, sigma, channel, p in rows:
+        last = merged[-1] if merged else None
+        if (last is not None and channel not in last[2]
+                and abs(order - last[0]) < max(SAME_ORDER_SIGMAS * np.hypot(sigma, last[1]), CROWDED * resolution)):
+            w1, w2 = 1 / last[1] ** 2, 1 / sigma**2
+            last[0] = (w1 * last[0] + w2 * order) / (w1 + w2)
+            last[1] = float(1 / np.sqrt(w1 + w2))
+            last[2][channel] = p
+        else:
+            merged.append([order, sigma, {channel: p}])
+    return [tuple(m) for m in merged]
+
+
+class _Ladder:
+    """The harmonics' phasors in every segment and what each channel holds of them."""
+
+    def __init__(self, segments, orders, band):
+        self.segments, self.orders = segments, np.asarray(orders, dtype=float)
+        speeds = np.array([s.speed_hz for s in segments])
+        revolutions = np.array([abs(s.angle[-1] - s.angle[0]) / (2 * np.pi) for s in segments])
+        self.phasors = np.full((len(segments), self.orders.size, 6), np.nan + 0j)
+        self.made = []
+        for j, seg in enumerate(segments):
+            inside = (self.orders * seg.speed_hz >= band[0]) & (self.orders * seg.speed_hz <= band[1])
+            made = np.zeros_like(np.nan_to_num(seg.local))
+            if np.any(inside):
+                p, m = _phasors(seg, self.orders[inside])
+                self.phasors[j, inside] = p
+                if m is not None:
+                    made = m
+            self.made.append(made)
+            # two harmonics closer than CROWDED of a cell: their phasors here are not used
+            gap = np.abs(self.orders[:, None] - self.orders[None, :]) * revolutions[j]
+            np.fill_diagonal(gap, np.inf)
+            crowded = np.any(gap < CROWDED, axis=1)
+            self.phasors[j, crowded] = np.nan
+        self.speeds, self.duration = speeds, np.array([s.duration for s in segments])
+        self.noise_factor = np.array([1.0 if _steady(s) else tracking_noise_factor() for s in segments])
+
+    def residual(self):
+        """Each segment's samples less what the harmonics found make there (steady segments; runs as they are)."""
+        return [np.nan_to_num(s.local) - m for s, m in zip(self.segments, self.made)]
+
+    def channel(self, i, channel, floor_model):
+        """``(amplitudes (b,), sigmas (b,), m (b,) for C = 1)`` of harmonic ``i`` in ``channel``."""
+        f = self.orders[i] * self.speeds
+        amp = np.abs(_channel_phasor(self.phasors[:, i], channel))
+        psd = np.array([floor_model.psd(channel, np.atleast_1d(f[j]), j)[0] for j in range(self.speeds.size)])
+        sigma = self.noise_factor * np.sqrt(psd / self.duration) / np.sqrt(len(CHANNEL_AXES[channel]))
+        m = np.array([floor_model.gain(channel, np.atleast_1d(f[j]), j)[0] for j in range(self.speeds.size)])
+        return amp, sigma, m
+
+
+def _presence(amp, sigma, m):
+    """The chance that noise alone gives harmonic amplitudes ``amp`` this large, weighting each segment by the
+    SNR the model expects there (:mod:`.wheel_ladder`): ``|P|^2 / 2 sigma^2`` is a unit exponential in noise."""
+    ok = np.isfinite(amp) & (sigma > 0) & (m > 0)
+    if np.sum(ok) < MIN_SEGMENTS:
+        return 1.0
+    lam = (m[ok] / sigma[ok]) ** 2 / 2
+    w = lam / lam.sum()
+    z = amp[ok] ** 2 / (2 * sigma[ok] ** 2)
+    return float(weighted_exponential_sf([np.sum(w * z)], w[:, None])[0])
 
 
 def fit_wheel(records, *, axis=(0.0, 0.0, 1.0), centre=(0.0, 0.0, 0.0), band=None, speed_step_hz=None,
@@ -280,100 +453,172 @@ def fit_wheel(records, *, axis=(0.0, 0.0, 1.0), centre=(0.0, 0.0, 0.0), band=Non
     say(f"{len(segments)} segments at {60 * speeds.min():.0f}-{60 * speeds.max():.0f} rpm, "
         f"{freq[1]:.3g} Hz lines, band {band[0]:.3g}-{band[1]:.4g} Hz")
     channels = [c for c in CHANNEL_NAMES if not np.all(np.isnan(spectra[0].psd[:, CHANNEL_AXES[c][0]]))]
-    orders = find_harmonics(segments, spectra, band, rate)
-    say(f"{len(orders)} harmonics found")
-    harmonics = [FittedHarmonic(h, s, c, n) for h, s, c, n, _ in orders]
-    seen = [d for *_, d in orders]
-    h_orders = np.array([h.order for h in harmonics])
-    phasors = np.full((len(segments), h_orders.size, 6), np.nan + 0j)
-    for j, seg in enumerate(segments):
-        inside = (h_orders * seg.speed_hz >= band[0]) & (h_orders * seg.speed_hz <= band[1])
-        if np.any(inside):
-            phasors[j, inside] = _phasors(seg, h_orders[inside])
-    # floors: every segment's PSD with its harmonics' lines cut
     df = freq[1] - freq[0]
-    psd, floors = {}, {}
-    for c in channels:
-        axes = CHANNEL_AXES[c]
-        psd[c] = np.stack([np.mean(sp.psd[:, axes], axis=1) for sp in spectra])
-        floors[c] = np.stack([floor_of(freq, psd[c][j], np.round(h_orders * speeds[j] / df).astype(int))
-                              for j in range(speeds.size)])
-    edges = np.geomspace(band[0], band[1], int(_BANDS_PER_DECADE * np.log10(band[1] / band[0])) + 1)
-    lines = np.histogram(freq, edges)[0]
-    full = lines > 0
-    centres = np.sqrt(edges[:-1] * edges[1:])[full]
-    band_floor = {c: np.stack([log_bands(freq, floors[c][j], edges)[full] for j in range(speeds.size)])
-                  for c in channels}
-    # sigma of 10 log10 of a mean of `lines` Welch lines with `dof` each (and two axes for a rotating channel)
-    weights = {c: np.sqrt(spectra[0].dof * len(CHANNEL_AXES[c]) * lines[full] / 2)[None, :] / 4.343
-               * np.ones((speeds.size, 1)) for c in channels}
+    # the floors at twice the resolution where the records allow (two averages or more): a mode's sharp peak,
+    # smeared by a Welch window's width, would otherwise be fitted wider than it is; in bands the estimate is as
+    # steady as at the coarser lines
+    shortest = min(s.time.size for s in segments)
+    fine_n = 2 * nperseg if shortest >= 3 * nperseg else nperseg
+    fine_spectra = [spectrum(s, fine_n) for s in segments] if fine_n != nperseg else spectra
+    ffreq, fine_df, fdof = fine_spectra[0].frequency, fine_spectra[0].frequency[1], fine_spectra[0].dof
+    ratio = fine_n // nperseg
+
+    def fine_lines(lines):
+        return [np.unique(np.concatenate([ratio * a + k for k in range(-(ratio // 2), ratio // 2 + 1)])) if a.size
+                else a for a in lines]
+
+    # 2. the floor and the modes from the floors alone
+    branches = _branch_spectra(segments, fine_n, channels)
+    strong = fine_lines(_strong_lines(segments, spectra, band))
+    cut = ratio * _CUT_LINES                 # the same width in hertz at either resolution
+    _, floors = _floors(fine_spectra, branches, channels, strong, cut)
+    psd = {c: np.stack([np.mean(sp.psd[:, CHANNEL_AXES[c]], axis=1) for sp in spectra]) for c in channels}
+    centres, widths, band_floor, weights = _band_floors(ffreq, floors, band, fdof, speeds.size)
     say("fitting the modes and the floor")
-    mode_fit = fit_modes(speeds, centres, band_floor, weights, band)
-    say(f"{len(mode_fit.modes)} modes, floor reduced chi-square {mode_fit.reduced_chi2:.3g}")
-    duration = np.array([s.duration for s in segments])
-    noise_factor = np.array([1.0 if _steady(s) else tracking_noise_factor() for s in segments])
-    kept = []                                       # (harmonic index, channel, amplitudes, sigmas)
-    for i, h in enumerate(harmonics):
-        f = h.order * speeds
-        crowded = np.sum(np.abs(h_orders - h.order) < NEIGHBOUR_ORDER) > 1
+    mode_fit = fit_modes(speeds, centres, band_floor, weights, band, spans=widths)
+    say(f"{len(mode_fit.modes)} modes in the floor, reduced chi-square {mode_fit.reduced_chi2:.3g}")
+
+    def search(data, exclude, window="hann"):
+        model = _FloorModel(mode_fit, speeds, band, ffreq, floors)
+        spectra_o = OrderSpectra(segments, channels, data, window)
+        return {c: search_orders(spectra_o, c, model.psd, model.gain, band, min_segments=MIN_SEGMENTS,
+                                 exclude=exclude.get(c, ()), progress=say) for c in channels}
+
+    def ladder_of(found):
+        """Harmonics from detections: the ladder's phasors and each channel's presence."""
+        merged = _merge(found, 1.0 / max(abs(s.angle[-1] - s.angle[0]) / (2 * np.pi) for s in segments))
+        ladder = _Ladder(segments, [o for o, _, _ in merged], band)
+        model = _FloorModel(mode_fit, speeds, band, ffreq, floors)
+        entries = []
+        for i, (order, sigma, searched) in enumerate(merged):
+            for c in channels:
+                amp, sd, m = ladder.channel(i, c, model)
+                p = _presence(amp, sd, m)
+                if p < (threshold if c in searched else FALSE_CHANNEL):
+                    entries.append((i, c, p))
+        return merged, ladder, entries
+
+    threshold = FALSE_HARMONIC / search_cells(speeds, [abs(s.angle[-1] - s.angle[0]) / (2 * np.pi) for s in segments],
+                                              band, MIN_SEGMENTS)
+    say("searching every channel's orders over the ladder")
+    found = search(None, {})
+    merged, ladder, entries = ladder_of(found)
+    say(f"{len(merged)} harmonics, {len(entries)} harmonic-channel entries")
+
+    def refit_modes(start):
+        lines = _harmonic_lines(segments, ladder.orders, ffreq)
+        lines = [np.union1d(a, b) for a, b in zip(lines, strong)]
+        _, fl = _floors(fine_spectra, branches, channels, lines, cut)
+        ce, wd, bf, wt = _band_floors(ffreq, fl, band, fdof, speeds.size)
+        model = _FloorModel(mode_fit, speeds, band, ffreq, floors)
+        tones = []
+        for i, c, _ in entries:
+            amp, sd, _ = ladder.channel(i, c, model)
+            tones.append((c, ladder.orders[i], amp, sd))
+        return fit_modes(speeds, ce, bf, wt, band, tones=tones, modes=start, spans=wd), fl
+
+    mode_fit, floors = refit_modes(mode_fit.modes)
+    say(f"modes refitted with the harmonics' crossings: {len(mode_fit.modes)}, whirls as "
+        f"'{_transmission(mode_fit)}', reduced chi-square {mode_fit.reduced_chi2:.3g}")
+    # 4. once more on what the harmonics found leave
+    more = search(ladder.residual(), {c: [o for o, _, s in merged if c in s] for c in channels}, "tukey")
+    if any(more.values()):
         for c in channels:
-            if crowded and c not in seen[i]:
-                continue            # a neighbour's leakage, not this harmonic, would be fitted there
-            amp = np.abs(_channel_phasor(phasors[:, i], c))
-            s_floor = np.array([np.interp(f[j], freq, floors[c][j]) for j in range(speeds.size)])
-            sigma = noise_factor * np.sqrt(s_floor / duration) / np.sqrt(len(CHANNEL_AXES[c]))
-            if _present(amp, sigma):
-                kept.append((i, c, amp, sigma))
-    modes, sigma_modes = refine_with_tones(mode_fit.modes, mode_fit.sigma, speeds,
-                                           [(c, harmonics[i].order, a, s) for i, c, a, s in kept])
-    mode_fit = replace(mode_fit, modes=modes, sigma=sigma_modes)
-    say("modes' damping and gains refitted to the harmonics' crossings")
-    basis = (2 * np.pi * speeds) ** 2
-    for i, c, amp, sigma in kept:
-        h = harmonics[i]
+            found[c] = list(found[c]) + list(more[c])
+        merged, ladder, entries = ladder_of(found)
+        say(f"{sum(len(v) for v in more.values())} more beside the stronger ones: {len(merged)} harmonics, "
+            f"{len(entries)} entries")
+        mode_fit, floors = refit_modes(mode_fit.modes)
+    # 5. coefficients through the modes
+    model = _FloorModel(mode_fit, speeds, band, ffreq, floors)
+    modes = mode_fit.modes
+    harmonics = {}
+    omega2 = (2 * np.pi * speeds) ** 2
+    for i, c, p in entries:
+        order, sigma_order, searched = merged[i]
+        amp, sd, m = ladder.channel(i, c, model)
+        coef, coef_sd, snr, _ = rice_fit(amp, m, sd)
+        coef_sd = _with_modes(coef, coef_sd, mode_fit, c, order, speeds, m, sd)
+        emp, *_ = rice_fit(amp, omega2, sd)
+        chi2 = _rice_chi2(amp, coef * m, sd)
+        h = harmonics.setdefault(i, FittedHarmonic(order, sigma_order, 0.0, 0, searched=tuple(sorted(searched))))
+        h.coefficient[c], h.coefficient_sigma[c], h.snr[c], h.false_alarm[c] = coef, coef_sd, snr, p
+        h.empirical[c], h.reduced_chi2[c] = emp, chi2
+        h.amplitude[c], h.amplitude_sigma[c] = amp, sd
+        inside = np.isfinite(amp)
+        stand = amp[inside] > SEGMENT_SNR * sd[inside]
+        h.segments = max(h.segments, int(np.sum(stand)))
+        h.confidence = max(h.confidence, float(np.mean(stand)) if stand.size else 0.0)
+    for i, h in harmonics.items():
         f = h.order * speeds
-        gain = amplification(modes, c, f, speeds)
-        use = np.isfinite(amp) & (np.abs(np.abs(gain) - 1) < CLEAR_OF_MODES)
-        if np.sum(use) < 2:
-            use = np.isfinite(amp)
-        m = basis * np.abs(gain)
-        w = 1 / sigma**2
-        coef = np.sum((w * amp * m)[use]) / np.sum((w * m * m)[use])
-        chi2 = np.sum((w * (amp - coef * m) ** 2)[use]) / max(np.sum(use) - 1, 1)
-        h.coefficient[c] = float(coef)
-        h.reduced_chi2[c] = float(chi2)
-        h.coefficient_sigma[c] = float(np.sqrt(max(chi2, 1.0) / np.sum((w * m * m)[use])))
-        finite = np.isfinite(amp)
-        h.empirical[c] = float(np.sum((w * amp * basis)[finite]) / np.sum((w * basis**2)[finite]))
-        h.amplitude[c], h.amplitude_sigma[c] = amp, sigma
-    for i, h in enumerate(harmonics):
-        if h.coefficient:
-            f = h.order * speeds
-            ref = max(h.coefficient, key=h.coefficient.get)
-            q = _channel_phasor(phasors[:, i], ref) / amplification(modes, ref, f, speeds)
-            for c in h.coefficient:
-                p = _channel_phasor(phasors[:, i], c) / amplification(modes, c, f, speeds)
-                rel = p * np.conj(q)
-                h.phase[c] = float(np.angle(np.nansum(rel / np.maximum(np.abs(rel), 1e-300))))
-    harmonics = [h for h in harmonics if h.coefficient]
-    findings = _findings(harmonics, mode_fit, speeds, band, df)
-    return WheelFit(speeds, sorted({s.source for s in segments}), band, harmonics, mode_fit, channels, freq, psd,
-                    floors, findings, _time.perf_counter() - t0)
+        ref = max(h.snr, key=h.snr.get)
+        q = _channel_phasor(ladder.phasors[:, i], ref) / amplification(modes, ref, f, speeds)
+        for c in h.coefficient:
+            p = _channel_phasor(ladder.phasors[:, i], c) / amplification(modes, c, f, speeds)
+            rel = p * np.conj(q)
+            h.phase[c] = float(np.angle(np.nansum(rel / np.maximum(np.abs(rel), 1e-300))))
+    out = [harmonics[i] for i in sorted(harmonics)]
+    findings = _findings(out, mode_fit, speeds, band, df)
+    return WheelFit(speeds, sorted({s.source for s in segments}), band, out, mode_fit, channels, freq, psd,
+                    floors, findings, _time.perf_counter() - t0, {c: threshold for c in channels}, ffreq)
+
+
+def _rice_chi2(amp, mean_amp, sd):
+    """The misfit per segment of the amplitudes ``amp`` to the Rice law of ``mean_amp`` and ``sd``: the mean of
+    ``((|P| - E|P|) / std|P|)^2`` (1 where the law holds); beyond an SNR of 30 the law is the normal one."""
+    ok = np.isfinite(amp) & (sd > 0) & np.isfinite(mean_amp)
+    if not np.any(ok):
+        return float("nan")
+    b = mean_amp[ok] / sd[ok]
+    near = b < 30
+    mean = np.where(near, 0.0, mean_amp[ok])
+    std = np.where(near, 1.0, sd[ok])
+    if np.any(near):
+        law = stats.rice(b=np.maximum(b[near], 1e-9), scale=sd[ok][near])
+        mean[near], std[near] = law.mean(), law.std()
+    return float(np.mean(((amp[ok] - mean) / std) ** 2))
+
+
+def _with_modes(coef, coef_sd, mode_fit, channel, order, speeds, m, sd):
+    """``C``'s standard error with the modes' own uncertainty added: ``C`` scales as the inverse of the
+    transmissibility it is seen through, averaged over the segments with the weights of its fit
+    (``m_j^2 / sigma_j^2``). A harmonic above every mode at every speed knows its ``C`` only as well as the
+    modes' transmission far above them (``|1 - sum g|``) is known."""
+    cov = mode_fit.covariance
+    if cov is None or cov.size == 0 or not np.all(np.isfinite(cov)):
+        return coef_sd
+    ok = np.isfinite(m) & (sd > 0) & (m > 0)
+    if not np.any(ok):
+        return coef_sd
+    w = (m[ok] / sd[ok]) ** 2
+    grad = mode_fit.log_gain_gradient(channel, order * speeds[ok], speeds[ok])
+    g = -(w @ grad) / np.sum(w)
+    return float(np.sqrt(coef_sd**2 + coef**2 * max(float(g @ cov @ g), 0.0)))
+
+
+def _transmission(mode_fit):
+    kinds = {m.transmission for m in mode_fit.modes if m.kind in ("forward_whirl", "backward_whirl")}
+    return "/".join(sorted(kinds)) or "no whirl"
 
 
 def _findings(harmonics, mode_fit, speeds, band, df):
     """What the fit cannot find or could not explain, in words."""
-    out = [f"in one channel, harmonics closer than {ORDER_TOLERANCE:g} in order, or than one line "
-           f"({df:.3g} Hz, {df / speeds.max():.3g} in order at the top speed), are found as one"]
+    out = [f"harmonics are searched over all speeds at once with a false-alarm chance of {FALSE_HARMONIC:g} per "
+           f"channel ({FALSE_CHANNEL:g} per harmonic on the other channels); two harmonics of one channel closer "
+           f"than a resolution cell of the fastest segment ({1 / (speeds.max() * 1):.3g} Hz / speed) are one"]
     for m in mode_fit.modes:
         crossing = [h.order for h in harmonics if np.any(np.abs(h.order * speeds / m.frequency_at(speeds) - 1)
                                                          < 2 * m.damping)]
         if not crossing:
             out.append(f"{m.kind.replace('_', ' ')} mode at {m.frequency:.4g} Hz: no harmonic crosses it within the "
-                       "measured speeds; its gain on the tones is the floor's")
+                       "measured speeds; its damping and share are the floor's alone")
     if not mode_fit.modes:
         out.append("no mode found in the floor: the model is the empirical one")
-    if mode_fit.reduced_chi2 > 2:
-        out.append(f"the floor's fit leaves a reduced chi-square of {mode_fit.reduced_chi2:.3g}: structure in the "
+    if mode_fit.transmission_chi2 and len(mode_fit.transmission_chi2) > 1:
+        text = ", ".join(f"{k} {v:.4g}" for k, v in mode_fit.transmission_chi2.items())
+        out.append(f"the whirls were fitted both ways they may transmit (reduced chi-square {text}): "
+                   f"'{_transmission(mode_fit)}' kept")
+    if mode_fit.floor_chi2 > 2:
+        out.append(f"the floor's fit leaves a reduced chi-square of {mode_fit.floor_chi2:.3g}: structure in the "
                    "floor that the modes and the smooth baseline do not explain")
     return out

@@ -1,8 +1,10 @@
-"""The wheel's structural modes and broadband floor, fitted to the floors of its records against speed.
+"""The wheel's structural modes and broadband floor, fitted to the floors of its records and to the harmonics
+where they cross the modes, all together.
 
-The floor of channel ``c`` at speed ``nu`` is modelled as ``B_c(f)^2 |A_c(f, nu)|^2``
-(:mod:`microvib.disturbance.wheel_modes`): a smooth baseline ``B_c`` (log-log linear between a few
-breakpoints) shaped by the modes. The fit has three steps:
+The floor of channel ``c`` at speed ``nu`` is modelled as ``B_c(f)^2 G_c(f, nu)^2``: a smooth baseline ``B_c``
+(log-log linear between a few breakpoints), the source's spectrum, through the modes' floor gain ``G_c``
+(:func:`~microvib.disturbance.wheel_modes.floor_gain`). Each harmonic's amplitude at speed ``nu`` is
+``C Omega^2 |T_c(h nu, nu)|``. Steps:
 
 1. the baseline alone, a robust fit to the median of the floors over speed, points that stand above it
    (the modes) clipped;
@@ -10,30 +12,60 @@ breakpoints) shaped by the modes. The fit has three steps:
    ``MIN_PEAK_DB``): a translation mode is a peak at one frequency at most speeds; a rocking mode is a
    pair of branches ``f_forward(nu), f_backward(nu)`` with ``f_forward f_backward = f0^2``, found by a
    search over ``f0`` and the gyroscopic ratio ``a`` that counts the peaks each pair explains;
-3. all parameters at once by weighted least squares on the log floor (each band's weight from the Welch
-   estimate's degrees of freedom), their standard errors from the Jacobian scaled by the reduced chi-square.
+3. every parameter at once by weighted least squares: the log floor in bands (each band's weight from the
+   Welch estimate's degrees of freedom) and the harmonics' amplitudes where they stand out (each with its
+   standard error; every harmonic's ``C`` solved for each trial, variable projection). A harmonic that sweeps
+   through a mode measures its damping and its share of the channel directly; the floor, at every speed,
+   its frequency. The whirls are fitted both ways they may transmit (``"mount"`` and ``"rotor"``,
+   :mod:`.wheel_modes`) and the one with the smaller chi-square is kept. Standard errors are from the
+   Jacobian, scaled by the reduced chi-square where it exceeds one.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import itertools
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, signal as sps
 
-from .wheel_modes import BroadbandFloor, WheelMode, amplification, whirl_frequency
+from .wheel import ROTATING_CHANNELS
+from .wheel_modes import WHIRLS, BroadbandFloor, WheelMode, amplification, whirl_frequency
 
 MIN_PEAK_DB = 3.0
 MIN_PEAK_Z = 5.0
-#: A mode whose every gain is below this after the fit amplifies nothing that the data can show: dropped.
-MIN_GAIN = 0.3
+#: A gain below this passes nothing the data can show: the channel is dropped from the mode.
+MIN_GAIN = 1e-3
 #: A peak counts for a mode's branch within this fraction of its frequency (two of the floor's log bands).
 MATCH = 0.03
 #: Breakpoints of each channel's baseline.
 BASELINE_KNOTS = 8
-#: Channels each kind of mode is looked for and amplifies.
+#: Channels each kind of mode is looked for and passes.
 MODE_CHANNELS = {"whirl": ("radial_force", "rocking_moment"), "axial": ("axial_force",),
                  "radial": ("radial_force", "rocking_moment")}
+#: A harmonic's amplitude enters the mode fit in segments where it stands this many standard errors out.
+TONE_SNR = 4.0
+_START_DAMPING = 0.02
+#: Gains tried for each mode on each channel before the local search: a share below one puts a notch above the
+#: mode (``1 - (1 - g) r^2 = 0``), which a local search cannot move across the band to where it belongs.
+GAIN_GRID = (0.03, 0.1, 0.2, 0.4, 0.7, 1.0, 1.5, 3.0)
+#: The largest share a mode is given on a channel (a physical share is at most one).
+MAX_GAIN = 20.0
+#: A translation mode's peak moves less than this with speed [Hz per rev/s]; a whirl's branch moves by a / 2.
+MAX_SLOPE = 0.1
+#: A peak wider than this damping ratio is no mode: a bump of the source's spectrum.
+MAX_DAMPING = 0.15
+#: A fitted mode must change the fit by this much chi-square (its gains this many standard errors) to be kept.
+MIN_MODE_SIGMAS = 4.0
+#: Points across a band whose mean the model's PSD is compared with.
+SUB_POINTS = 4
+#: Weight of the baseline's first differences (its log ASD at neighbouring knots), in the same units: without
+#: it a mode's share and the source's slope trade (``1 + g rho`` and ``g rho`` differ only below the mode, by
+#: ``1 + 2 i zeta r``), and a steep source under a large share fits the floor as well as a flat one.
+FLATNESS = 3.0
+#: Weight of the baseline's second differences (its log ASD at neighbouring knots), in units of one standard
+#: error of a band: the source's spectrum is smooth, and must not bend to mimic a mode's roll-off.
+SMOOTHNESS = 30.0
 
 
 @dataclass(frozen=True)
@@ -45,6 +77,27 @@ class ModeFit:
     sigma: list          # per mode: {"frequency", "damping", "gyroscopic", "gains": {...}} standard errors
     reduced_chi2: float
     floor_sigma: dict = None    # channel -> (knots,) relative standard error of the floor's ASD at its breakpoints
+    transmission_chi2: dict = field(default_factory=dict)   # whirls' transmission -> reduced chi-square
+    floor_chi2: float = float("nan")     # the floor's part alone
+    tone_chi2: float = float("nan")      # the harmonics' part alone
+    packed: np.ndarray = None            # the modes' fitted parameters (log f0, a, log zeta, log gains, ...)
+    layout: list = None                  # how they unpack (before the weak gains were dropped)
+    covariance: np.ndarray = None        # their covariance
+
+    def log_gain_gradient(self, channel, frequency, speed_hz):
+        """``d log |T_c(f, nu)| / d theta`` (k, p) at ``frequency`` and ``speed_hz`` (k,) for the packed
+        parameters ``theta``: how the modes' uncertainty moves what a harmonic is seen through."""
+        f, nu = np.atleast_1d(frequency), np.atleast_1d(speed_hz)
+        if self.packed is None or self.packed.size == 0:
+            return np.zeros((f.size, 0))
+        base = np.log(np.abs(amplification(_unpack(self.packed, self.layout)[0], channel, f, nu)))
+        out = np.empty((f.size, self.packed.size))
+        for p in range(self.packed.size):
+            x = self.packed.copy()
+            step = 1e-6 * max(abs(x[p]), 1.0)
+            x[p] += step
+            out[:, p] = (np.log(np.abs(amplification(_unpack(x, self.layout)[0], channel, f, nu))) - base) / step
+        return out
 
 
 def _baseline(knots_f, knot_logs, f):
@@ -69,13 +122,57 @@ def _peaks(freq, excess_db, weight):
     """Frequencies and heights [dB] of the peaks of ``excess_db`` (m,) above ``MIN_PEAK_DB`` and above
     ``MIN_PEAK_Z`` standard deviations of the band's own estimate (``1 / weight`` [dB])."""
     ok = np.isfinite(excess_db)
-    idx, props = sps.find_peaks(np.where(ok, excess_db, -99), height=MIN_PEAK_DB, prominence=MIN_PEAK_DB / 2)
+    e = np.where(ok, excess_db, -99)
+    idx, props = sps.find_peaks(e, height=MIN_PEAK_DB, prominence=MIN_PEAK_DB / 2)
     keep = excess_db[idx] * weight[idx] > MIN_PEAK_Z
-    return freq[idx][keep], props["peak_heights"][keep]
+    idx = idx[keep]
+    # each peak's frequency between the bands: a parabola through the three in log frequency
+    inner = (idx > 0) & (idx < freq.size - 1)
+    f = freq[idx].astype(float)
+    a, b, c = e[idx[inner] - 1], e[idx[inner]], e[idx[inner] + 1]
+    curvature = a - 2 * b + c
+    shift = np.where(curvature < 0, 0.5 * (a - c) / np.where(curvature < 0, curvature, -1), 0.0)
+    step = np.log(freq[idx[inner] + 1] / freq[idx[inner]])
+    f[inner] = freq[idx[inner]] * np.exp(np.clip(shift, -0.5, 0.5) * step)
+    return f, props["peak_heights"][keep]
+
+
+def _start_gain(height_db, zeta):
+    """A mode's share from the height of its peak in the floor: ``|1 + g rho|`` at the mode is about
+    ``sqrt(1 + g^2 / 4 zeta^2)``."""
+    amp = 10 ** (height_db / 20)
+    return float(np.clip(2 * zeta * np.sqrt(max(amp**2 - 1, 0.05)), 0.02, 5.0))
+
+
+def _half_power(freq, excess_db, f0):
+    """The damping ratio of the peak of ``excess_db`` (m,) near ``f0`` from its half-power width, or None."""
+    ok = np.isfinite(excess_db)
+    if np.sum(ok) < 5:
+        return None
+    f, e = freq[ok], excess_db[ok]
+    k = int(np.argmin(np.abs(f - f0)))
+    lo, hi = max(k - 3, 0), min(k + 4, f.size)
+    k = lo + int(np.argmax(e[lo:hi]))
+    level = e[k] - 3.0
+    if e[k] < MIN_PEAK_DB + 3:
+        return None
+    left = k
+    while left > 0 and e[left] > level:
+        left -= 1
+    right = k
+    while right < f.size - 1 and e[right] > level:
+        right += 1
+    if left == 0 or right == f.size - 1:
+        return None
+    interp = lambda a, b: np.exp(np.interp(level, sorted([e[a], e[b]]), np.log([f[a], f[b]][:: 1 if e[a] < e[b]  # noqa: E731
+                                                                                      else -1])))
+    width = interp(right, right - 1) - interp(left, left + 1)
+    return float(np.clip(width / (2 * f[k]), 2e-4, 0.3)) if width > 0 else None
 
 
 def _find_modes(speeds, freq, excess, weights, channels):
-    """Initial modes from each segment's excess over the baseline, ``excess[c]`` (b, m) in dB."""
+    """Initial modes (transmission ``"mount"``) from each segment's excess over the baseline, ``excess[c]``
+    (b, m) in dB."""
     peaks = {c: [_peaks(freq, excess[c][j], weights[c][j]) for j in range(speeds.size)] for c in channels}
     used = {c: [np.zeros(p[0].size, bool) for p in peaks[c]] for c in channels}
     modes = []
@@ -91,13 +188,62 @@ def _find_modes(speeds, freq, excess, weights, channels):
                     out[j] = k
         return out
 
-    def claim(c, hits, kind, f0, a):
+    def claim(c, hits):
         heights = [peaks[c][j][1][k] for j, k in enumerate(hits) if k >= 0]
         for j, k in enumerate(hits):
             if k >= 0:
                 used[c][j][k] = True
-        return float(np.median(heights)) if heights else 0.0
+        return float(np.median(heights)) if heights else None
 
+    # rocking modes first, a pair of branches that move with speed; then translation modes, which do not
+    whirl_channels = [c for c in MODE_CHANNELS["whirl"] if c in channels]
+    f0_grid = np.geomspace(freq[0], freq[-1], int(np.log(freq[-1] / freq[0]) / 0.005))
+    a_grid = np.linspace(0.05, 3.0, 60)
+    for _ in range(2 if whirl_channels else 0):
+        score = np.zeros((f0_grid.size, a_grid.size))
+        best_channel = np.zeros((f0_grid.size, a_grid.size))
+        branch_score = [np.zeros((f0_grid.size, a_grid.size)), np.zeros((f0_grid.size, a_grid.size))]
+        for c in whirl_channels:
+            width = max(max(p[0].size for p in peaks[c]), 1)
+            free = np.full((speeds.size, width), np.nan)
+            for j, (f, _) in enumerate(peaks[c]):
+                free[j, :f.size] = np.where(used[c][j], np.nan, f)
+            fwd = whirl_frequency("forward_whirl", f0_grid[:, None, None], a_grid[None, :, None], speeds[None, None, :])
+            bwd = whirl_frequency("backward_whirl", f0_grid[:, None, None], a_grid[None, :, None], speeds[None, None, :])
+            split = fwd / bwd - 1 > 4 * MATCH         # only where the two branches are well apart: else a fixed peak
+            mine = np.zeros((f0_grid.size, a_grid.size))
+            for n, pred in enumerate((fwd, bwd)):
+                near = np.abs(free[None, None] - pred[..., None]) < MATCH * pred[..., None]
+                hits = np.sum(np.any(near, axis=-1) & split, axis=-1)
+                score += hits
+                mine += hits
+                branch_score[n] += hits
+            best_channel = np.maximum(best_channel, mine)
+        # both branches must show: a harmonic's line left in the floor moves with speed like a forward branch alone
+        both = np.minimum(*branch_score) >= 0.25 * speeds.size
+        score = np.where(both, score, 0)
+        i, k = np.unravel_index(int(np.argmax(score)), score.shape)
+        if best_channel[i, k] < 0.4 * speeds.size * 2:     # on one channel at least, both branches at most speeds
+            break
+        f0, a = _refine_whirl(float(f0_grid[i]), float(a_grid[k]), speeds,
+                              [peaks[c] for c in whirl_channels], [used[c] for c in whirl_channels])
+        top = float(np.max(speeds))
+        if whirl_frequency("forward_whirl", f0, a, top) / whirl_frequency("backward_whirl", f0, a, top) - 1 < 4 * MATCH:
+            break                                   # no splitting: a translation mode, found below
+        gains, zetas = {}, {}
+        for kind in WHIRLS:
+            branch = whirl_frequency(kind, f0, a, speeds)
+            widths = [_half_power(freq, excess[c][j], branch[j]) for c in whirl_channels for j in range(speeds.size)]
+            widths = [w for w in widths if w is not None]
+            zetas[kind] = float(np.median(widths)) if widths else _START_DAMPING
+        for c in whirl_channels:
+            fw = claim(c, match(c, whirl_frequency("forward_whirl", f0, a, speeds)))
+            bw = claim(c, match(c, whirl_frequency("backward_whirl", f0, a, speeds)))
+            gains[c] = tuple(None if h is None else _start_gain(h, zetas[kind]) for h, kind in zip((fw, bw), WHIRLS))
+        for n, kind in enumerate(WHIRLS):       # each whirl on the channels where it shows (both: the pair's)
+            shares = {c: g[n] for c, g in gains.items() if g[n] is not None} or {
+                c: g[1 - n] for c, g in gains.items() if g[1 - n] is not None}
+            modes.append(WheelMode(kind, f0, zetas[kind], shares, a, "mount"))
     # translation modes: one frequency at most speeds
     for c in channels:
         pool = np.concatenate([p[0] for p in peaks[c]]) if peaks[c] else np.zeros(0)
@@ -105,42 +251,57 @@ def _find_modes(speeds, freq, excess, weights, channels):
             hits = match(c, np.full(speeds.size, f0))
             if np.sum(hits >= 0) >= max(3, 0.5 * speeds.size):
                 found = np.array([peaks[c][j][0][k] for j, k in enumerate(hits) if k >= 0])
-                if np.ptp(found) < 2 * MATCH * np.median(found):
+                at = np.array([speeds[j] for j, k in enumerate(hits) if k >= 0])
+                slope = np.polyfit(at, found, 1)[0] if np.ptp(at) > 0 else 0.0
+                # one frequency at every speed: a whirl's branch moves by a / 2 per revolution per second or more
+                if np.ptp(found) < 2 * MATCH * np.median(found) and abs(slope) < MAX_SLOPE:
                     f0 = float(np.median(found))
-                    height = claim(c, hits, "t", f0, 0)
+                    height = claim(c, hits)
                     kind = "axial" if c in ("axial_force", "axial_moment") else "radial"
+                    zeta = _half_power(freq, np.nanmedian(excess[c], axis=0), f0)
+                    if zeta is None or zeta > MAX_DAMPING:
+                        continue                          # a bump, not a resonance
                     if not any(m.kind == kind and abs(m.frequency - f0) < MATCH * f0 for m in modes):
-                        modes.append(WheelMode(kind, f0, 0.02, {ch: 10 ** (height / 20) - 1
-                                                                for ch in MODE_CHANNELS[kind] if ch in channels}))
-    # rocking modes: forward and backward branches
-    whirl_channels = [c for c in MODE_CHANNELS["whirl"] if c in channels]
-    if not whirl_channels:
-        return modes
-    f0_grid = np.geomspace(freq[0], freq[-1], int(np.log(freq[-1] / freq[0]) / 0.005))
-    a_grid = np.linspace(0.05, 3.0, 60)
-    for _ in range(2):
-        score = np.zeros((f0_grid.size, a_grid.size))
-        for c in whirl_channels:
-            width = max(max(p[0].size for p in peaks[c]), 1)
-            free = np.full((speeds.size, width), np.nan)
-            for j, (f, _) in enumerate(peaks[c]):
-                free[j, :f.size] = np.where(used[c][j], np.nan, f)
-            for kind in ("forward_whirl", "backward_whirl"):
-                pred = whirl_frequency(kind, f0_grid[:, None, None], a_grid[None, :, None], speeds[None, None, :])
-                near = np.abs(free[None, None] - pred[..., None]) < MATCH * pred[..., None]
-                score += np.sum(np.any(near, axis=-1), axis=-1)
-        i, k = np.unravel_index(int(np.argmax(score)), score.shape)
-        if score[i, k] < 0.4 * speeds.size * 2 * len(whirl_channels):
-            break
-        f0, a = float(f0_grid[i]), float(a_grid[k])
-        gains = {}
-        for c in whirl_channels:
-            fw = claim(c, match(c, whirl_frequency("forward_whirl", f0, a, speeds)), "f", f0, a)
-            bw = claim(c, match(c, whirl_frequency("backward_whirl", f0, a, speeds)), "b", f0, a)
-            gains[c] = (max(10 ** (fw / 20) - 1, 0.1), max(10 ** (bw / 20) - 1, 0.1))
-        modes.append(WheelMode("forward_whirl", f0, 0.02, {c: g[0] for c, g in gains.items()}, a))
-        modes.append(WheelMode("backward_whirl", f0, 0.02, {c: g[1] for c, g in gains.items()}, a))
+                        gains = {c: _start_gain(height, zeta)}      # the channels where it shows
+                        modes.append(WheelMode(kind, f0, zeta, gains, 0.0, "mount"))
     return modes
+
+
+def _refine_whirl(f0, a, speeds, peaks, used):
+    """``(f0, a)`` by least squares of the whirl formula to the free peaks within ``MATCH`` of each branch."""
+    rows = []
+    for kind in WHIRLS:
+        predicted = whirl_frequency(kind, f0, a, speeds)
+        for p, u in zip(peaks, used):
+            for j in range(speeds.size):
+                f, _ = p[j]
+                if f.size:
+                    k = int(np.argmin(np.abs(f - predicted[j])))
+                    if abs(f[k] - predicted[j]) < MATCH * predicted[j] and not u[j][k]:
+                        rows.append((kind, speeds[j], f[k]))
+    if len(rows) < 3:
+        return f0, a
+
+    def misfit(x):
+        return np.array([np.log(whirl_frequency(kind, x[0], x[1], nu) / f) for kind, nu, f in rows])
+
+    sol = optimize.least_squares(misfit, [f0, a], bounds=([0.5 * f0, 0.0], [2 * f0, 4.0]), loss="soft_l1",
+                                 f_scale=0.005)
+    return float(sol.x[0]), float(sol.x[1])
+
+
+def _moved_by(layout):
+    """For each packed parameter, the modes whose term it changes (none for a gain: it only weighs a term)."""
+    out, k = [], 0
+    for n, (kind, shared, channels, _) in enumerate(layout):
+        pair = [n, n + 1] if kind == "forward_whirl" and n + 1 < len(layout) and layout[n + 1][1] else [n]
+        if not shared:
+            out.append(set(pair))                            # frequency
+            if kind == "forward_whirl":
+                out.append(set(pair))                        # gyroscopic ratio
+        out.append({n})                                      # damping
+        out += [set()] * len(channels)                       # gains
+    return out
 
 
 def _pack(modes):
@@ -152,14 +313,14 @@ def _pack(modes):
             x += [np.log(m.frequency)] + ([m.gyroscopic] if m.kind == "forward_whirl" else [])
         x.append(np.log(m.damping))
         channels = sorted(m.gains)
-        x += [np.log(max(m.gains[c], 1e-3)) for c in channels]
-        layout.append((m.kind, shared, channels))
+        x += [np.log(max(m.gains[c], 1e-4)) for c in channels]
+        layout.append((m.kind, shared, channels, m.transmission))
     return np.array(x), layout
 
 
 def _unpack(x, layout):
     modes, i = [], 0
-    for kind, shared, channels in layout:
+    for kind, shared, channels, transmission in layout:
         if shared:
             f0, a = modes[-1].frequency, modes[-1].gyroscopic
         else:
@@ -173,12 +334,42 @@ def _unpack(x, layout):
         i += 1
         gains = {c: float(np.exp(x[i + n])) for n, c in enumerate(channels)}
         i += len(channels)
-        modes.append(WheelMode(kind, f0, zeta, gains, a))
+        modes.append(WheelMode(kind, f0, zeta, gains, a, transmission))
     return tuple(modes), i
 
 
-def fit_modes(speeds, freq, floors, weights, band) -> ModeFit:
-    """Modes and floor from band-averaged floors.
+def _bounds(layout, nb=0):
+    """Bounds of the packed vector (after ``nb`` free entries): damping 1e-4..0.5, gyroscopic 0..4, gains
+    1e-5..1e3, frequencies free."""
+    lo, hi = [-np.inf] * nb, [np.inf] * nb
+    for kind, shared, channels, _ in layout:
+        if not shared:
+            lo.append(-np.inf)
+            hi.append(np.inf)
+            if kind == "forward_whirl":
+                lo.append(0.0)
+                hi.append(4.0)
+        lo.append(np.log(1e-4))
+        hi.append(np.log(0.5))
+        lo += [np.log(1e-5)] * len(channels)
+        hi += [np.log(MAX_GAIN)] * len(channels)
+    return np.array(lo), np.array(hi)
+
+
+def _with_whirls(modes, transmission):
+    return tuple(replace(m, transmission=transmission) if m.kind in WHIRLS else m for m in modes)
+
+
+def series_channel(name: str):
+    """``(channel, branch)`` of a floor series' name: ``"rocking_moment+"`` is the rocking moment's forward
+    branch, ``"rocking_moment-"`` its backward one, a bare channel's name the floor of each of its axes."""
+    if name[-1] in "+-":
+        return name[:-1], name[-1]
+    return name, None
+
+
+def fit_modes(speeds, freq, floors, weights, band, *, tones=(), modes=None, knots=None, spans=None) -> ModeFit:
+    """Modes and floor from band-averaged floors and, where given, the harmonics' amplitudes.
 
     Parameters
     ----------
@@ -187,55 +378,280 @@ def fit_modes(speeds, freq, floors, weights, band) -> ModeFit:
     freq : ndarray (m,)
         Band centres. [Hz]
     floors : dict[str, ndarray (b, m)]
-        Each channel's floor PSD per axis [N^2/Hz or (N m)^2/Hz], NaN where a band is empty.
+        Floor series [N^2/Hz or (N m)^2/Hz], NaN where a band is empty: for an axial channel its PSD, for a
+        rotating channel the PSD of ``x_1 + i x_2`` at positive frequencies (``"<channel>+"``, what rotates
+        forward) and at negative ones (``"<channel>-"``), each equal to one axis' PSD where the floor is
+        isotropic (:func:`series_channel`). The channel's source baseline is one for both.
     weights : dict[str, ndarray (b, m)]
-        ``1 / sigma`` of each band's ``10 log10`` value [1/dB].
+        ``1 / sigma`` of each band's ``10 log10`` value [1/dB], keyed like ``floors``.
     band : (float, float)
         [Hz]
+    tones : list of (channel, order, amplitude (b,), sigma (b,))
+        Harmonics' amplitudes per segment (forward circular for a rotating channel) and their per-quadrature
+        standard errors; NaN amplitudes are left out.
+    modes : tuple of WheelMode, optional
+        Start values (a previous fit's); found from the floor when omitted.
+    knots : ndarray, optional
+        The baseline's breakpoints [Hz]; log-spaced over ``band`` when omitted.
+    spans : ndarray (m,), optional
+        Each band's width [Hz] as the data see it: the band's own, widened by the Welch window's (the spread of
+        a Hann window's spectral kernel is that of a rectangle two lines wide, so the span is
+        ``sqrt(width^2 + (2 df)^2)``). The model's PSD is then the mean over ``SUB_POINTS`` points across it, as
+        the data are a mean (a sharp mode's peak is lower in a band's mean than at its centre, and a fit to the
+        centre would widen it); the centre alone when omitted.
     """
-    channels = list(floors)
-    knots_f = np.geomspace(band[0], band[1], BASELINE_KNOTS)
-    base = {c: _initial_baseline(freq, floors[c], knots_f) for c in channels}
-    excess = {c: 10 * np.log10(floors[c]) - 20 * _baseline(knots_f, base[c], freq)[None, :] / np.log(10)
-              for c in channels}
-    modes = _find_modes(speeds, freq, excess, weights, channels)
-    x_modes, layout = _pack(modes)
-    nb = BASELINE_KNOTS
-    x0 = np.concatenate([np.concatenate([base[c] for c in channels]), x_modes])
-    data = {c: 10 * np.log10(floors[c]) for c in channels}
-    ok = {c: np.isfinite(data[c]) for c in channels}
+    given = modes is not None
+    series = list(floors)
+    channels = list(dict.fromkeys(series_channel(name)[0] for name in series))
+    mine = {c: [name for name in series if series_channel(name)[0] == c] for c in channels}
+    # per channel, the floor of each axis (both branches' mean): what the modes are first found from
+    per_axis = {c: np.mean([floors[name] for name in mine[c]], axis=0) for c in channels}
+    per_weight = {c: np.sqrt(np.sum([weights[name] ** 2 for name in mine[c]], axis=0)) for c in channels}
+    knots_f = np.geomspace(band[0], band[1], BASELINE_KNOTS) if knots is None else np.asarray(knots, float)
+    nk = knots_f.size
+    if modes is None:
+        base = {c: _initial_baseline(freq, per_axis[c], knots_f) for c in channels}
+        excess = {c: 10 * np.log10(per_axis[c]) - 20 * _baseline(knots_f, base[c], freq)[None, :] / np.log(10)
+                  for c in channels}
+        modes = tuple(_find_modes(speeds, freq, excess, per_weight, channels))
+    data = {name: 10 * np.log10(floors[name]) for name in series}
+    ok = {name: np.isfinite(data[name]) for name in series}
+    omega2 = (2 * np.pi * speeds) ** 2
+    tone_rows = []
+    for channel, order, amp, sd in tones:
+        use = np.isfinite(amp) & (sd > 0) & (amp > TONE_SNR * sd)
+        if np.sum(use) >= 2:
+            corrected = np.sqrt(np.maximum(amp[use] ** 2 - 2 * sd[use] ** 2, 0.0))
+            tone_rows.append((channel, order, use, corrected, sd[use]))
+    # the baseline is linear in its knots' log values: solved for each trial of the modes (variable projection)
+    unit = np.eye(nk)
+    basis = 20 / np.log(10) * np.stack([_baseline(knots_f, unit[k], freq) for k in range(nk)], axis=1)   # (m, nk)
+    design = {c: np.concatenate([(np.broadcast_to(basis[None], (speeds.size,) + basis.shape)
+                                  * weights[name][..., None])[ok[name]] for name in mine[c]]) for c in channels}
+    # mild priors: the source's spectrum bends slowly, and is as flat as the data allow
+    smooth = np.concatenate([SMOOTHNESS * np.diff(unit, 2, axis=0), FLATNESS * np.diff(unit, 1, axis=0)])
+    # the baseline's least-squares solution is a fixed linear map of the target: made once
+    solve_knots = {c: np.linalg.pinv(np.concatenate([design[c], smooth]))[:, :design[c].shape[0]] for c in channels}
 
-    def residual(x):
-        ms, _ = _unpack(x[nb * len(channels):], layout)
+    if spans is None:
+        sub = np.broadcast_to(freq[None, :, None], (speeds.size, freq.size, 1))
+    else:
+        spread = np.asarray(spans, float)[:, None] * ((np.arange(SUB_POINTS) + 0.5) / SUB_POINTS - 0.5)
+        points = np.maximum(freq[:, None] + spread, 0.5 * freq[:, None])
+        sub = np.broadcast_to(points[None], (speeds.size, freq.size, SUB_POINTS))
+    sub_speed = np.broadcast_to(speeds[:, None, None], sub.shape)
+
+    # Each mode's term rho_m depends on the mode alone, not on the channel nor the gains: it is computed once
+    # per trial of the mode, at the floor's points and at each harmonic's, and the channels' transmissibilities
+    # are sums of it. A finite-difference Jacobian then recomputes only the modes a parameter moves.
+    def terms_of(mode):
+        return (mode.term(sub, sub_speed),
+                [mode.term(order * speeds[use], speeds[use]) for _, order, use, _, _ in tone_rows])
+
+    def gain_db_of(ms, terms, name):
+        channel, branch = series_channel(name)
+        total = np.ones(sub.shape, dtype=complex)
+        plus = total.copy() if branch is None and channel in ROTATING_CHANNELS else None
+        for m, (floor_term, _) in zip(ms, terms):
+            g = m.gains.get(channel, 0.0)
+            if not g:
+                continue
+            if branch is not None:
+                if branch in m.acts:
+                    total += g * floor_term
+            elif plus is not None:                         # both branches' mean
+                if "+" in m.acts:
+                    total += g * floor_term
+                if "-" in m.acts:
+                    plus += g * floor_term
+            else:
+                total += g * floor_term
+        power = np.abs(total) ** 2 if plus is None else 0.5 * (np.abs(total) ** 2 + np.abs(plus) ** 2)
+        return 10 * np.log10(np.maximum(np.mean(power, axis=-1), 1e-300))
+
+    def target_of(ms, terms, c):
+        return np.concatenate([((data[name] - gain_db_of(ms, terms, name)) * weights[name])[ok[name]]
+                               for name in mine[c]])
+
+    def baseline(ms, terms):
+        """Per channel the knots' log values and the weighted floor residuals for the modes ``ms``."""
+        knots, out = [], []
+        for c in channels:
+            target = target_of(ms, terms, c)
+            coef = solve_knots[c] @ target
+            knots.append(coef)
+            out.append(design[c] @ coef - target)
+            out.append(smooth @ coef)
+        return knots, out
+
+    def tone_residuals(ms, terms, only=None):
         out = []
-        for n, c in enumerate(channels):
-            logb = _baseline(knots_f, x[n * nb:(n + 1) * nb], freq)
-            model = 20 * logb[None, :] / np.log(10) + 20 * np.log10(np.abs(
-                amplification(ms, c, freq[None, :], speeds[:, None])))
-            out.append(((model - data[c]) * weights[c])[ok[c]])
-        return np.concatenate(out)
+        for r, (channel, order, use, amp, sd) in enumerate(tone_rows):
+            if only is not None and channel != only:
+                continue
+            total = np.ones(np.sum(use), dtype=complex)
+            for m, (_, tone_terms) in zip(ms, terms):
+                g = m.gains.get(channel, 0.0)
+                if g and "+" in m.acts:
+                    total += g * tone_terms[r]
+            model = omega2[use] * np.abs(total)
+            w = 1 / sd**2
+            c = np.sum(w * amp * model) / np.sum(w * model * model)
+            out.append((amp - c * model) / sd)
+        return out
 
-    sol = optimize.least_squares(residual, x0, method="trf", x_scale="jac", max_nfev=200)
-    dof = max(sol.fun.size - sol.x.size, 1)
-    chi2 = float(np.sum(sol.fun**2) / dof)
-    try:
-        cov = np.linalg.inv(sol.jac.T @ sol.jac) * max(chi2, 1.0)
-    except np.linalg.LinAlgError:
-        cov = np.full((sol.x.size, sol.x.size), np.nan)
-    fitted, _ = _unpack(sol.x[nb * len(channels):], layout)
-    sigma = _mode_sigmas(sol.x[nb * len(channels):], cov[nb * len(channels):, nb * len(channels):], layout)
-    strong = [k for k, m in enumerate(fitted) if max(m.gains.values(), default=0.0) >= MIN_GAIN]
-    fitted, sigma = tuple(fitted[k] for k in strong), [sigma[k] for k in strong]
-    floor = BroadbandFloor(knots_f, {c: np.exp(sol.x[n * nb:(n + 1) * nb]) for n, c in enumerate(channels)})
-    knot_sd = np.sqrt(np.clip(np.diag(cov)[:nb * len(channels)], 0, None))
-    return ModeFit(fitted, floor, sigma, chi2, {c: knot_sd[n * nb:(n + 1) * nb] for n, c in enumerate(channels)})
+    def assemble(ms, terms):
+        _, out = baseline(ms, terms)
+        return np.concatenate(out + tone_residuals(ms, terms))
+
+    def residual(x, layout):
+        ms, _ = _unpack(x, layout)
+        return assemble(ms, [terms_of(m) for m in ms])
+
+    def jacobian(x, layout):
+        ms, _ = _unpack(x, layout)
+        terms = [terms_of(m) for m in ms]
+        f0 = assemble(ms, terms)
+        out = np.empty((f0.size, x.size))
+        for p, moved in enumerate(_moved_by(layout)):
+            step = 1e-6 * max(abs(x[p]), 1.0)
+            xp = x.copy()
+            xp[p] += step
+            trial, _ = _unpack(xp, layout)
+            trial_terms = [terms_of(trial[k]) if k in moved else terms[k] for k in range(len(trial))]
+            out[:, p] = (assemble(trial, trial_terms) - f0) / step
+        return out
+
+    def channel_cost(ms, c):
+        terms = [terms_of(m) for m in ms]
+        target = target_of(ms, terms, c)
+        coef = solve_knots[c] @ target
+        parts = [design[c] @ coef - target, smooth @ coef] + tone_residuals(ms, terms, c)
+        return sum(float(np.sum(v**2)) for v in parts)
+
+    def grid_start(ms):
+        """Each channel's gains from a grid, the modes' frequencies and damping held: the channels are then
+        independent, and the grid steps over the notches a local search cannot cross."""
+        ms = list(ms)
+        terms = [terms_of(m) for m in ms]
+        for c in channels:
+            mine_modes = [k for k, m in enumerate(ms) if c in m.gains]
+            if not mine_modes or len(mine_modes) > 3:
+                continue
+            best, best_cost = None, np.inf
+            for values in itertools.product(GAIN_GRID, repeat=len(mine_modes)):
+                trial = list(ms)
+                for k, g in zip(mine_modes, values):
+                    trial[k] = replace(trial[k], gains={**trial[k].gains, c: float(g)})
+                target = target_of(trial, terms, c)
+                coef = solve_knots[c] @ target
+                parts = [design[c] @ coef - target, smooth @ coef] + tone_residuals(trial, terms, c)
+                cost = sum(float(np.sum(v**2)) for v in parts)
+                if cost < best_cost:
+                    best, best_cost = values, cost
+            for k, g in zip(mine_modes, best):
+                ms[k] = replace(ms[k], gains={**ms[k].gains, c: float(g)})
+        return tuple(ms)
+
+    n_floor = sum(design[c].shape[0] + smooth.shape[0] for c in channels)
+
+    def solve(modes):
+        candidates = {}
+        whirls = any(m.kind in WHIRLS for m in modes)
+        for transmission in (("mount", "rotor") if whirls else ("mount",)):
+            begin = _with_whirls(modes, transmission)
+            for start in ((begin,) if given else (begin, grid_start(begin))):
+                x0, layout = _pack(start)
+                if x0.size == 0:
+                    fun = residual(x0, layout)
+                    trial = (float(np.sum(fun**2) / max(fun.size, 1)), x0, layout, np.zeros((fun.size, 0)), fun)
+                else:
+                    lo, hi = _bounds(layout, 0)
+                    x0 = np.clip(x0, lo + 1e-9, hi - 1e-9)
+                    sol = optimize.least_squares(residual, x0, jac=jacobian, args=(layout,), bounds=(lo, hi),
+                                                 method="trf", x_scale="jac", tr_solver="lsmr", max_nfev=200)
+                    dof = max(sol.fun.size - sol.x.size - nk * len(channels), 1)
+                    trial = (float(np.sum(sol.fun**2) / dof), sol.x, layout, sol.jac, sol.fun)
+                if transmission not in candidates or trial[0] < candidates[transmission][0]:
+                    candidates[transmission] = trial
+        best = min(candidates, key=lambda k: candidates[k][0])
+        chi2, x, layout, jac, fun = candidates[best]
+        try:
+            cov = np.linalg.pinv(jac.T @ jac) * max(chi2, 1.0)
+        except np.linalg.LinAlgError:
+            cov = np.full((x.size, x.size), np.nan)
+        return candidates, chi2, x, layout, jac, fun, cov
+
+    candidates, chi2, x, layout, jac, fun, cov = solve(modes)
+    # a mode that passes nothing the data can tell from noise, or no resonance, is dropped and the rest refitted
+    fitted, _ = _unpack(x, layout)
+    sigma = _mode_sigmas(x, cov, layout)
+    weak = [k for k, (m, sd) in enumerate(zip(fitted, sigma))
+            if m.damping > 2 * MAX_DAMPING or max((g / max(sd["gains"][c], 1e-300) for c, g in m.gains.items()),
+                                                 default=0.0) < MIN_MODE_SIGMAS]
+    weak = _whole_pairs(fitted, weak)
+    # a whirl that is no resonance takes its pair with it: the two are one rocking mode
+    for k, m in enumerate(fitted):
+        if m.kind in WHIRLS and m.damping > 2 * MAX_DAMPING:
+            partner = k + 1 if m.kind == "forward_whirl" else k - 1
+            weak = sorted(set(weak) | {k, partner})
+    # a pair that does not split over the measured speeds is a translation mode seen on both branches
+    merged = []
+    for k, (m, sd) in enumerate(zip(fitted, sigma)):
+        if (m.kind == "forward_whirl" and k + 1 < len(fitted) and k not in weak
+                and m.gyroscopic * float(np.max(speeds)) < 2 * MATCH * m.frequency):
+            partner = fitted[k + 1]
+            gains = {c: 0.5 * (m.gains.get(c, 0.0) + partner.gains.get(c, 0.0)) for c in {*m.gains, *partner.gains}}
+            merged.append(WheelMode("radial", m.frequency, 0.5 * (m.damping + partner.damping), gains, 0.0, "mount"))
+            weak = sorted(set(weak) | {k, k + 1})
+    if weak:
+        candidates, chi2, x, layout, jac, fun, cov = solve(
+            tuple(m for k, m in enumerate(fitted) if k not in weak) + tuple(merged))
+    fitted, _ = _unpack(x, layout)
+    knots, _ = baseline(fitted, [terms_of(m) for m in fitted])
+    sigma = _mode_sigmas(x, cov, layout)
+    fitted = tuple(replace(m, gains={c: g for c, g in m.gains.items() if g >= MIN_GAIN}) for m in fitted)
+    sigma = [dict(s, gains={c: v for c, v in s["gains"].items() if c in m.gains}) for m, s in zip(fitted, sigma)]
+    keep = [k for k, m in enumerate(fitted) if m.gains]
+    fitted, sigma = tuple(fitted[k] for k in keep), [sigma[k] for k in keep]
+    floor = BroadbandFloor(knots_f, {c: np.exp(knots[n]) for n, c in enumerate(channels)})
+    knot_sd = {c: _knot_sigma(design[c], smooth, max(chi2, 1.0)) for c in channels}
+    parts = fun[:n_floor], fun[n_floor:]
+    return ModeFit(fitted, floor, sigma, chi2, knot_sd, {k: v[0] for k, v in candidates.items()},
+                   float(np.mean(parts[0] ** 2)) if parts[0].size else float("nan"),
+                   float(np.mean(parts[1] ** 2)) if parts[1].size else float("nan"), x, layout, cov)
+
+
+def _whole_pairs(modes, drop):
+    """``drop`` with a whirl's partner added: the two whirls of a rocking mode go or stay together."""
+    out = set(drop)
+    for k in drop:
+        if modes[k].kind == "forward_whirl" and k + 1 < len(modes) and modes[k + 1].kind == "backward_whirl":
+            out.add(k + 1)
+        if modes[k].kind == "backward_whirl" and k > 0 and modes[k - 1].kind == "forward_whirl":
+            out.add(k - 1)
+    # a whirl pair is dropped only when both are weak
+    pairs = [k for k in out if modes[k].kind in WHIRLS]
+    for k in pairs:
+        partner = k + 1 if modes[k].kind == "forward_whirl" else k - 1
+        if partner not in drop and k not in drop:
+            out.discard(k)
+    return sorted(k for k in out if modes[k].kind not in WHIRLS or (k in drop and (
+        (k + 1 if modes[k].kind == "forward_whirl" else k - 1) in drop)))
+
+
+def _knot_sigma(design, smooth, scale):
+    """Relative standard errors of the baseline's ASD at its knots (the modes held), from its linear fit."""
+    a = np.concatenate([design, smooth])
+    cov = np.linalg.pinv(a.T @ a) * scale
+    return np.sqrt(np.clip(np.diag(cov), 0, None))
 
 
 def _mode_sigmas(x, cov, layout):
     """Standard errors of each mode's frequency [Hz], damping, gyroscopic ratio and gains, from the packed ``cov``."""
     sd = np.sqrt(np.clip(np.diag(cov), 0, None)) if cov.size else np.zeros(0)
     out, i, last = [], 0, None
-    for kind, shared, channels in layout:
+    for kind, shared, channels, _ in layout:
         entry = {}
         if shared:
             entry.update({k: last[k] for k in ("frequency", "gyroscopic")})
@@ -253,68 +669,3 @@ def _mode_sigmas(x, cov, layout):
         out.append(entry)
         last = entry
     return out
-
-
-def refine_with_tones(modes, sigma, speeds, tones):
-    """The modes' damping and gains refitted to the harmonics' amplitudes where they cross the modes.
-
-    The floor alone fixes each mode's frequency well and its damping and gains less well; a harmonic that
-    sweeps through a mode measures them directly. For each trial damping and gains, every harmonic's ``C`` on a
-    channel is the weighted least-squares solution of ``|P_j| = C Omega_j^2 |A_c(h nu_j, nu_j)|`` (variable
-    projection), and the misfit of all harmonics at all speeds is minimised, with the floor's values as a prior
-    (their standard errors as its width, at least 30 %). Frequencies and gyroscopic ratios stay the floor's.
-
-    Parameters
-    ----------
-    modes : tuple of WheelMode
-    sigma : list of dict
-        The floor fit's standard errors (:attr:`ModeFit.sigma`).
-    speeds : ndarray (b,)
-        [rev/s]
-    tones : list of (channel, order, amplitude (b,), amplitude sigma (b,))
-        NaN amplitudes are left out.
-
-    Returns the refitted modes and their standard errors (same layout as ``sigma``).
-    """
-    if not modes or not tones:
-        return modes, sigma
-    layout = [(k, c) for k, m in enumerate(modes) for c in sorted(m.gains)]
-    x0 = np.concatenate([[np.log(m.damping) for m in modes], [np.log(modes[k].gains[c]) for k, c in layout]])
-    prior_sd = np.concatenate([[s["damping"] / m.damping for m, s in zip(modes, sigma)],
-                               [sigma[k]["gains"][c] / modes[k].gains[c] for k, c in layout]])
-    prior_sd = np.where(np.isfinite(prior_sd), np.maximum(prior_sd, 0.3), 1.0)
-    omega2 = (2 * np.pi * speeds) ** 2
-
-    def build(x):
-        out = []
-        for k, m in enumerate(modes):
-            gains = {c: float(np.exp(x[len(modes) + n])) for n, (kk, c) in enumerate(layout) if kk == k}
-            out.append(WheelMode(m.kind, m.frequency, float(np.exp(x[k])), gains, m.gyroscopic))
-        return tuple(out)
-
-    def residual(x):
-        ms = build(x)
-        out = [(x - x0) / prior_sd]
-        for channel, order, amp, sd in tones:
-            ok = np.isfinite(amp) & (sd > 0)
-            m = omega2 * np.abs(amplification(ms, channel, order * speeds, speeds))
-            w = 1 / sd[ok] ** 2
-            c = np.sum(w * amp[ok] * m[ok]) / np.sum(w * m[ok] ** 2)
-            out.append((amp[ok] - c * m[ok]) / sd[ok])
-        return np.concatenate(out)
-
-    sol = optimize.least_squares(residual, x0, method="trf", x_scale="jac", max_nfev=100)
-    dof = max(sol.fun.size - sol.x.size, 1)
-    chi2 = float(np.sum(sol.fun**2) / dof)
-    try:
-        sd = np.sqrt(np.clip(np.diag(np.linalg.inv(sol.jac.T @ sol.jac)) * max(chi2, 1.0), 0, None))
-    except np.linalg.LinAlgError:
-        sd = np.full(sol.x.size, np.nan)
-    fitted = build(sol.x)
-    new_sigma = []
-    for k, (m, s) in enumerate(zip(fitted, sigma)):
-        entry = dict(s)
-        entry["damping"] = float(m.damping * sd[k])
-        entry["gains"] = {c: float(m.gains[c] * sd[len(modes) + n]) for n, (kk, c) in enumerate(layout) if kk == k}
-        new_sigma.append(entry)
-    return fitted, new_sigma

@@ -129,6 +129,11 @@ def in_angle(segment: Segment):
     return 2 * np.pi / (theta[1] - theta[0]), resampled
 
 
+def resample_in_angle(segment: Segment, data):
+    """:func:`in_angle` of other samples ``data`` (n, 6) on the segment's own angle."""
+    return in_angle(Segment(segment.speed_hz, segment.time, data, segment.angle, segment.source))
+
+
 def local_floor(psd, dof: float):
     """The floor under a PSD's peaks (m,): its local median over ``2 * _FLOOR_HALF_WIDTH + 1`` lines, scaled
     to a mean (the median of a Gamma variable of shape ``k = dof / 2`` is about ``(1 - 1 / 9k)^3`` of its mean)."""
@@ -176,24 +181,48 @@ def refine_peak(zoom, f0: float, half_width: float) -> float:
     return float(f[k] + 0.5 * (f[1] - f[0]) * (a - c) / curvature) if curvature < 0 else float(f[k])
 
 
-def floor_of(frequency, psd, peaks):
-    """The PSD (m,) with the lines within ``_CUT`` of each peak in ``peaks`` bridged log-linearly: the floor."""
-    cut = np.zeros(psd.size, dtype=bool)
+def floor_of(frequency, psd, peaks, cut: int = _CUT, side: int = 6, gaps: bool = False):
+    """The PSD (m,) with the lines within ``cut`` of each peak in ``peaks`` bridged: the floor. Each stretch of cut
+    lines is bridged log-linearly between the means of the ``side`` uncut lines either side of it (not between two
+    single lines, whose scatter at a few averages would tilt the whole bridge). With ``gaps`` the cut lines are NaN
+    instead: a fit that leaves them out is not biased where a tone sits on a sharp mode's peak, which a bridge
+    would cut off."""
+    mask = np.zeros(psd.size, dtype=bool)
     for p in peaks:
-        cut[max(p - _CUT, 0):p + _CUT + 1] = True
-    if not np.any(~cut):
+        mask[max(p - cut, 0):p + cut + 1] = True
+    if not np.any(~mask):
         return psd.copy()
     out = psd.copy()
-    out[cut] = np.exp(np.interp(frequency[cut], frequency[~cut], np.log(np.maximum(psd[~cut], 1e-300))))
+    if gaps:
+        out[mask] = np.nan
+        return out
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    for lo, hi in zip(edges[::2], edges[1::2]):                       # cut stretches [lo, hi)
+        left = np.arange(max(lo - side, 0), lo)
+        right = np.arange(hi, min(hi + side, psd.size))
+        left, right = left[~mask[left]], right[~mask[right]]
+        anchors = [(np.mean(frequency[k]), np.log(max(np.mean(psd[k]), 1e-300))) for k in (left, right) if k.size]
+        if not anchors:
+            continue
+        if len(anchors) == 1:
+            out[lo:hi] = np.exp(anchors[0][1])
+        else:
+            (f1, v1), (f2, v2) = anchors
+            out[lo:hi] = np.exp(np.interp(frequency[lo:hi], [f1, f2], [v1, v2]))
     return out
 
 
-def log_bands(frequency, values, edges):
-    """Mean of ``values`` (m, ...) over the lines in each band between ``edges``; NaN for an empty band."""
+def log_bands(frequency, values, edges, counts: bool = False):
+    """Mean of ``values`` (m, ...) over the lines in each band between ``edges``, NaN lines left out; NaN for a band
+    with none. With ``counts``, also how many lines each mean holds."""
     which = np.searchsorted(edges, frequency, side="right") - 1
     out = np.full((edges.size - 1,) + values.shape[1:], np.nan)
+    held = np.zeros((edges.size - 1,) + values.shape[1:], dtype=int)
     for b in range(edges.size - 1):
         rows = which == b
         if np.any(rows):
-            out[b] = np.mean(values[rows], axis=0)
-    return out
+            valid = np.isfinite(values[rows])
+            held[b] = np.sum(valid, axis=0)
+            with np.errstate(invalid="ignore"):
+                out[b] = np.where(held[b] > 0, np.nansum(values[rows], axis=0) / np.maximum(held[b], 1), np.nan)
+    return (out, held) if counts else out

@@ -3,10 +3,16 @@
 A wheel ``model`` whose ``mount_point`` is the table's origin and whose ``axis`` and ``position`` are the
 spin axis and the wheel's centre in the table's frame gives, through
 :meth:`~microvib.disturbance.wheel.WheelModel.wrench`, the deterministic part of the table's record: the
-harmonics with their modal amplification. Its broadband floor is added as Gaussian noise on each axis of the
-wheel frame with the floor's ASD times the modes' amplification at the record's speed
-(:class:`~microvib.disturbance.wheel_modes.BroadbandFloor`), then carried to the table's origin as the
-tones are. Randomness comes only from the ``rng`` given.
+harmonics through the modes' transmissibility. Its broadband floor is added as Gaussian noise with the floor's
+ASD through the modes at the record's speed (:class:`~microvib.disturbance.wheel_modes.BroadbandFloor`): on an
+axial channel its own; on a rotating channel as ``x_1 + i x_2``, its part that rotates forward through the
+forward branch and its part that rotates backward through the backward branch (an isotropic source, each axis
+the mean of the two), then carried to the table's origin as the tones are. Randomness comes only from the
+``rng`` given.
+
+This is the model's own formula: a fit checked on these records proves only that it inverts it. The wheel
+integrated in an engine (:mod:`microvib.machine.wheel_engine`), which this synthesis is checked against, is
+the truth a fit is validated on.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .wheel import SpeedProfile
+from .wheel import CHANNEL_AXES, SpeedProfile
 
 #: Length of the blocks over which a run-up's floor is coloured at one speed. [s]
 FLOOR_BLOCK_S = 1.0
@@ -29,17 +35,32 @@ def _coloured(n, fs, asd_of_f, rng):
     return np.fft.irfft(spectrum * asd_of_f(f) * np.sqrt(fs / 2.0), n)
 
 
+def _rotating(n, fs, asd_plus, asd_minus, rng):
+    """``(n, 2)`` axes of an isotropic source whose part rotating forward has the two-sided ASD ``asd_plus(f)`` and
+    the part rotating backward ``asd_minus(f)`` (``f > 0``): complex white noise ``z`` (two-sided PSD ``2 / fs``)
+    shaped on its positive and negative frequencies."""
+    spectrum = np.fft.fft(rng.standard_normal(n) + 1j * rng.standard_normal(n))
+    f = np.fft.fftfreq(n, 1.0 / fs)
+    shape = np.where(f >= 0, asd_plus(np.abs(f)), asd_minus(np.abs(f))) * np.sqrt(fs / 2.0)
+    z = np.fft.ifft(spectrum * shape)
+    return np.stack([z.real, z.imag], axis=1)
+
+
 def _floor_block(model, n, fs, speed_hz, rng):
     """(n, 6) floor in the wheel frame's axes ``e1, e2, e3`` (forces then moments) at one speed."""
     out = np.zeros((n, 6))
     if model.floor is None:
         return out
-    axes = {"radial_force": (0, 1), "axial_force": (2,), "rocking_moment": (3, 4), "axial_moment": (5,)}
-    for channel, columns in axes.items():
+    for channel, columns in CHANNEL_AXES.items():
         if channel not in model.floor.asd:
             continue
-        for c in columns:
-            out[:, c] = _coloured(n, fs, lambda f, ch=channel: model.floor.at(ch, f, model.modes, speed_hz), rng)
+        if len(columns) == 2:
+            out[:, columns] = _rotating(
+                n, fs, lambda f, ch=channel: model.floor.at(ch, f, model.modes, speed_hz, "+"),
+                lambda f, ch=channel: model.floor.at(ch, f, model.modes, speed_hz, "-"), rng)
+        else:
+            out[:, columns[0]] = _coloured(n, fs, lambda f, ch=channel: model.floor.at(ch, f, model.modes, speed_hz),
+                                           rng)
     return out
 
 

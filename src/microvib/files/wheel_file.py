@@ -17,7 +17,7 @@ WHEEL_UNITS = {
     "moment": {"kg m^2": 1.0, "g cm^2": 1e-7, "N m/rpm^2": (60 / (2 * np.pi)) ** 2},
 }
 _WHEEL_KEYS = {"name", "speed_rpm", "max_speed_rpm", "axis", "position", "seed", "run_up", "measured_speed_rpm"}
-_MODE_KEYS = {"kind", "frequency_hz", "damping", "gyroscopic", "gains"}
+_MODE_KEYS = {"kind", "frequency_hz", "damping", "gyroscopic", "gains", "transmission"}
 _RUN_UP_KEYS = {"start_rpm", "end_rpm", "duration"}
 _HARMONIC_KEYS = {"harmonic", "coefficient", "unit", "phase"}
 
@@ -141,7 +141,7 @@ def _measured_range(wheel, speed):
 
 def _mode(k, row):
     from ..disturbance.wheel import CHANNEL_NAMES
-    from ..disturbance.wheel_modes import MODE_KINDS, WheelMode
+    from ..disturbance.wheel_modes import MODE_KINDS, TRANSMISSIONS, WheelMode
 
     where = f"mode[{k}]"
     refuse_unknown(row, _MODE_KEYS, where)
@@ -163,7 +163,13 @@ def _mode(k, row):
             raise ModelError(f"{where}.gains.{c}", "unknown channel; use " + ", ".join(CHANNEL_NAMES))
         if number(f"{where}.gains", c, g) < 0:
             raise ModelError(f"{where}.gains.{c}", f"must not be negative, got {g!r}")
-    return WheelMode(row["kind"], f0, zeta, {c: float(g) for c, g in gains.items()}, a)
+    # a mode written before transmissions were named passes its channels as the phenomenological amplification
+    transmission = row.get("transmission", "resonant")
+    if transmission not in TRANSMISSIONS:
+        raise ModelError(f"{where}.transmission", f"must be one of {', '.join(TRANSMISSIONS)}, got {transmission!r}")
+    if transmission == "rotor" and row["kind"] not in ("forward_whirl", "backward_whirl"):
+        raise ModelError(f"{where}.transmission", "'rotor' is a whirl's transmission; a translation mode is 'mount'")
+    return WheelMode(row["kind"], f0, zeta, {c: float(g) for c, g in gains.items()}, a, transmission)
 
 
 def _floor(table):
@@ -207,8 +213,9 @@ def wheel_toml(model, *, name: str, comments=()) -> str:
                     f"phase = {np.rad2deg(p):.10g}"]
     for m in model.modes:
         gains = ", ".join(f"{c} = {g:.10g}" for c, g in m.gains.items())
-        out += ["", "[[mode]]", f'kind = "{m.kind}"', f"frequency_hz = {m.frequency:.10g}",
-                f"damping = {m.damping:.10g}", f"gyroscopic = {m.gyroscopic:.10g}", f"gains = {{ {gains} }}"]
+        out += ["", "[[mode]]", f'kind = "{m.kind}"', f'transmission = "{m.transmission}"',
+                f"frequency_hz = {m.frequency:.10g}", f"damping = {m.damping:.10g}",
+                f"gyroscopic = {m.gyroscopic:.10g}", f"gains = {{ {gains} }}"]
     if model.floor is not None:
         out += ["", "[floor]", f"frequency_hz = {vec(model.floor.frequency)}"]
         out += [f"{c} = {vec(v)}" for c, v in model.floor.asd.items()]
