@@ -51,6 +51,8 @@ _START_DAMPING = 0.02
 GAIN_GRID = (0.03, 0.1, 0.2, 0.4, 0.7, 1.0, 1.5, 3.0)
 #: The largest share a mode is given on a channel (a physical share is at most one).
 MAX_GAIN = 20.0
+#: A second rocking mode is sought only this far (in log frequency) from the first.
+SECOND_ROCKING = 0.2
 #: A translation mode's peak moves less than this with speed [Hz per rev/s]; a whirl's branch moves by a / 2.
 MAX_SLOPE = 0.1
 #: A peak wider than this damping ratio is no mode: a bump of the source's spectrum.
@@ -230,6 +232,8 @@ def _find_modes(speeds, freq, excess, weights, channels):
         top = float(np.max(speeds))
         if whirl_frequency("forward_whirl", f0, a, top) / whirl_frequency("backward_whirl", f0, a, top) - 1 < 4 * MATCH:
             break                                   # no splitting: a translation mode, found below
+        if any(m.kind == "forward_whirl" and abs(np.log(m.frequency / f0)) < SECOND_ROCKING for m in modes):
+            break                                   # the peaks a broad whirl left: the same rocking mode
         gains, zetas = {}, {}
         for kind in WHIRLS:
             branch = whirl_frequency(kind, f0, a, speeds)
