@@ -246,7 +246,7 @@ def test_a_campaign_without_its_report_writes_the_same_summary_and_no_report(tmp
 
     from microvib.campaign import CampaignSettings, run_campaign
     from microvib.files import declared_chain, load_model, load_rig, read_target
-    from microvib.machine.rig import RigPlayer
+    from microvib.machine.rig_player import RigPlayer
     data = resources.files("microvib.data")
     rig = load_rig(data / "example_rig.toml")
     design = load_model()

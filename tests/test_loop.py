@@ -12,7 +12,8 @@ from microvib.files.rig_file import model_rig
 from microvib.machine.drive_path import DrivePath
 from microvib.loop.iteration import safe_gains, tone_correction
 from microvib.loop.closed_loop import ClosedLoop, LoopSettings, planned_correction
-from microvib.machine.rig import RigPlayer, VirtualRig
+from microvib.machine.rig import VirtualRig
+from microvib.machine.rig_player import RigPlayer
 from microvib.disturbance.spectrum import compare_series
 from microvib.disturbance.targets import ToneTable
 

@@ -219,12 +219,23 @@ class _GainJump:
         return self.player.stream(scaled())
 
 
+def _fake_loop(player, sample_rate, machine):
+    """What RandomControl asks of its loop: settings, player, progress, observer, model, and the play's checks
+    (the machine's own declared limits)."""
+    from microvib.loop.results import Observer
+    from microvib.machine.limits import PlayLimits
+
+    limits = PlayLimits.declared_by(machine, "the rig")
+    return types.SimpleNamespace(settings=types.SimpleNamespace(sample_rate=sample_rate), player=player,
+                                 progress=lambda m: None, observer=Observer(), model=machine, limits=limits,
+                                 check_play=lambda t, d, what: limits.check(machine, t, d, what=what),
+                                 clipped_note=lambda: int(getattr(player, "last_clipped", 0) or 0))
+
+
 def _control(player, settings, sample_rate=10_000.0):
     from microvib.loop.random_control import RandomControl
-    from microvib.loop.results import Observer
     rig = player.player.rig if hasattr(player, "player") else player.rig
-    loop = types.SimpleNamespace(settings=types.SimpleNamespace(sample_rate=sample_rate), player=player,
-                                 progress=lambda m: None, observer=Observer(), model=rig.machine)
+    loop = _fake_loop(player, sample_rate, rig.machine)
     target = _plateau(resolution=4.0, axes=(0, 1, 2))
     target = SpectralTarget(target.frequencies, 0.05 * target.cpsd)   # tripled, still the linear rig's motion
     return RandomControl(loop, target, settings, lambda f: rig.response(f, sample_rate), rig.machine)
@@ -232,7 +243,7 @@ def _control(player, settings, sample_rate=10_000.0):
 
 def test_a_play_whose_gain_jumps_halfway_is_aborted_within_a_frame_ramped_down_and_kept(example_rig):
     from microvib.loop.random_control import RandomSettings
-    from microvib.machine.rig import RigPlayer
+    from microvib.machine.rig_player import RigPlayer
     s = RandomSettings(play_duration=6.0, levels_db=(-6.0,), full_level_plays=2, ramp=0.25, shutdown=0.1)
     player = _GainJump(RigPlayer(example_rig), play=2, at=3.0, gain=3.0)
     control = _control(player, s)
@@ -274,8 +285,7 @@ def test_the_loop_corrects_a_model_off_by_3_5_db_and_5_degrees_of_axis_mixing_to
 
     from microvib.disturbance.cross_spectra import chi2_band_db
     from microvib.loop.random_control import RandomControl, RandomSettings
-    from microvib.loop.results import Observer
-    from microvib.machine.rig import RigPlayer
+    from microvib.machine.rig_player import RigPlayer
     rig, _ = _drawn(41)
     fs = 10_000.0
     target = _plateau(resolution=4.0, axes=(0, 1, 2, 5), coherence={(0, 1): [0.5] * 4})
@@ -284,8 +294,7 @@ def test_the_loop_corrects_a_model_off_by_3_5_db_and_5_degrees_of_axis_mixing_to
     R = np.eye(6)
     R[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
     R[2, 2] = 1.5
-    loop = types.SimpleNamespace(settings=types.SimpleNamespace(sample_rate=fs), player=RigPlayer(rig),
-                                 progress=lambda m: None, observer=Observer(), model=rig.machine)
+    loop = _fake_loop(RigPlayer(rig), fs, rig.machine)
     settings = RandomSettings(play_duration=8.0, levels_db=(-6.0,), full_level_plays=3)
     control = RandomControl(loop, target, settings, lambda f: R @ rig.response(f, fs), rig.machine)
     plays = []
@@ -349,7 +358,7 @@ def test_a_random_target_on_machines_with_another_drive_path_or_a_mount_at_the_f
     from microvib.files.spectral_target_file import read_spectral_target
     from microvib.loop.closed_loop import ClosedLoop, LoopSettings
     from microvib.loop.random_control import RandomSettings
-    from microvib.machine.rig import RigPlayer
+    from microvib.machine.rig_player import RigPlayer
     target = read_spectral_target(resources.files("microvib.data").joinpath("random_gevs_shape.csv"), 4.0)
     rig, declared = _zoo_case(kind)
     loop = ClosedLoop(_design_rig(declared), RigPlayer(rig), target, LoopSettings(),
@@ -411,7 +420,6 @@ def test_random_control_in_the_engine_a_player_of_whole_records_watched_after_it
     from test_loop import _drawn
 
     from microvib.loop.random_control import RandomControl, RandomSettings
-    from microvib.loop.results import Observer
     from microvib.machine.engine import EnginePlayer
     from microvib.mechanics.small_motion import drive_response
     rig, _ = _drawn(41)
@@ -420,8 +428,7 @@ def test_random_control_in_the_engine_a_player_of_whole_records_watched_after_it
     target = SpectralTarget(target.frequencies, 0.05 * target.cpsd)
     player = EnginePlayer(rig.machine, noise_density=1e-5, delay=0.0, seed=1)
     assert not hasattr(player, "stream")
-    loop = types.SimpleNamespace(settings=types.SimpleNamespace(sample_rate=fs), player=player,
-                                 progress=lambda m: None, observer=Observer(), model=rig.machine)
+    loop = _fake_loop(player, fs, rig.machine)
     control = RandomControl(loop, target, RandomSettings(play_duration=4.0, levels_db=(-6.0,), full_level_plays=2,
                                                          ramp=0.25), lambda f: drive_response(rig.machine, f),
                             rig.machine)
@@ -434,7 +441,7 @@ def test_random_control_in_the_engine_a_player_of_whole_records_watched_after_it
 def test_ctrl_c_during_a_play_ramps_the_drive_down_keeps_what_was_measured_and_is_raised(example_rig, monkeypatch):
     from microvib.loop import random_control
     from microvib.loop.random_control import RandomSettings
-    from microvib.machine.rig import RigPlayer
+    from microvib.machine.rig_player import RigPlayer
     kept = []
     s = RandomSettings(play_duration=4.0, levels_db=(-6.0,), full_level_plays=1, ramp=0.25, shutdown=0.1)
     control = _control(RigPlayer(example_rig), s)

@@ -32,7 +32,7 @@ from microvib.files.rig_file import declared_chain, draw_rig_text, load_rig, mod
 from microvib.machine.drive_path import DrivePath
 from microvib.files import read_target
 from microvib.loop.closed_loop import ClosedLoop
-from microvib.machine.rig import RigPlayer
+from microvib.machine.rig_player import RigPlayer
 
 MOMENTS = [3e-5, 3e-5, 3e-5, 5e-6, 5e-6, 5e-6]        # a plate's force noise, and its moments' over ~0.15 m
 

@@ -36,7 +36,7 @@ _PUBLIC = {
     "base_wrench": "mechanics.dynamics", "inverse_dynamics": "mechanics.dynamics",
     "ToneTable": "disturbance.targets", "compare_tones": "disturbance.spectrum",
     "plan_exact": "planning", "DrivePath": "machine.drive_path", "VirtualRig": "machine.rig",
-    "RigPlayer": "machine.rig", "ClosedLoop": "loop.closed_loop", "LoopSettings": "loop.closed_loop",
+    "RigPlayer": "machine.rig_player", "ClosedLoop": "loop.closed_loop", "LoopSettings": "loop.closed_loop",
     "calibrate": "loop.calibration", "estimate_frf": "loop.identification", "run_campaign": "campaign",
     "default_target": "files", "SpectralTarget": "disturbance.spectral_target",
     "RandomSettings": "loop.random_control",

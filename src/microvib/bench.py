@@ -145,7 +145,7 @@ def campaign_seconds(rig_loaded, settings=None) -> dict:
     calibration, planning, corrections, comparisons)."""
     from .loop.closed_loop import ClosedLoop
     from .loop.results import LoopSettings
-    from .machine.rig import RigPlayer
+    from .machine.rig_player import RigPlayer
     player = _TimedPlayer(RigPlayer(rig_loaded.rig))
     loop = ClosedLoop(rig_loaded.design(), player, default_target(), settings or LoopSettings(),
                       progress=lambda message: None)

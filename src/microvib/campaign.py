@@ -36,10 +36,10 @@ from .files import atomic_output, drive_columns, write_columns, write_json, writ
 from .loop.closed_loop import NOISE_MARGIN, ClosedLoop, LoopSettings, _needed_duration  # noqa: F401  (documented here)
 from .loop.random_control import RandomSettings
 from .disturbance.order_tracking import compare_run_up
-from .machine.rig import RigPlayer  # noqa: F401  (the campaign's player of the virtual rig, importable from here)
+from .machine.rig_player import RigPlayer  # noqa: F401  (the campaign's player of the virtual rig, importable from here)
 from .disturbance.spectral_target import SpectralTarget
 from .disturbance.targets import CHANNELS
-from .errors import RequestError
+from .errors import RequestError, LimitError
 from .disturbance.wheel import RPM
 
 #: The campaign's settings are the loop's.
@@ -163,6 +163,16 @@ class _Replaying:
 
     def __init__(self, player, folder: CampaignFolder):
         self.player, self.folder, self.count = player, folder, 0
+        self._replayed = False
+
+    @property
+    def last_clipped(self) -> int:
+        """What the player clipped of the last play (nothing, where the folder gave it back)."""
+        return 0 if self._replayed else int(getattr(self.player, "last_clipped", 0) or 0)
+
+    @property
+    def declared_limits(self):
+        return getattr(self.player, "declared_limits", None)
 
     @property
     def stream(self):
@@ -173,6 +183,7 @@ class _Replaying:
 
         def stream(blocks):
             self.count += 1
+            self._replayed = False
             return self.player.stream(blocks)
         return stream
 
@@ -182,6 +193,7 @@ class _Replaying:
                  else (f"drive_{self.count}{x}", f"measured_{self.count}{x}"))
         self.count += 1
         kept = self.folder.replay(*names, time, drive)
+        self._replayed = kept is not None
         return kept if kept is not None else self.player.play(time, drive)
 
 
@@ -233,7 +245,8 @@ class _Files:
 
 def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: dict | None = None,
                  settings: LoopSettings = LoopSettings(), priors: dict | None = None, progress=print,
-                 data_format: str = "csv", random: RandomSettings | None = None, report: bool = True) -> dict:
+                 data_format: str = "csv", random: RandomSettings | None = None, report: bool = True,
+                 limits=None) -> dict:
     """Run the loop; write every drive and measurement, ``summary.json`` and ``report.html`` into ``out_dir``.
 
     Parameters
@@ -251,6 +264,11 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     report : bool
         Write ``report.html`` (its figures take some seconds); a script that reads only ``summary.json`` may
         leave it out.
+    limits : PlayLimits, optional
+        Limits declared beside the design's and the player's (a rig file's): every play is checked against them
+        before it is played (:meth:`~microvib.loop.closed_loop.ClosedLoop.check_play`). A target beyond them, or a
+        drive that would pass one, is not played: ``summary.json``'s ``refused`` says which leg, which limit and the
+        peak.
 
     Returns
     -------
@@ -276,8 +294,20 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     files = _Files(folder, design, table)
     folder.columns = files.columns
     loop = ClosedLoop(design_rig, _Replaying(player, folder), target, settings, priors=priors, progress=progress,
-                      observer=files, random=random)
-    result = loop.run()
+                      observer=files, random=random, limits=limits)
+    progress(f"limits every play is checked against: {loop.limits.describe()}")
+    try:
+        result = loop.run()
+    except LimitError as exc:              # the target, or the excitation, is beyond what the machine may do
+        summary = {"kind": "microvib campaign", "design": design.source, "design_sha256": design.sha256,
+                   "settings": dataclasses.asdict(settings), "plays": [], "stopped": f"refused: {exc}",
+                   "refused": exc.summary() if hasattr(exc, "summary") else {"reason": str(exc)},
+                   "limits": loop.limits.describe(), "best_play": None, "final_drive": None}
+        write_json(out / "summary.json", summary)
+        folder.wrote("summary.json")
+        folder.finish()
+        progress(f"refused: {exc}")
+        return summary
     s = settings
     x = folder.suffix
     plays = [{"index": p.index, "drive": f"drive_{p.index}{x}", "measured": f"measured_{p.index}{x}", "kind": p.kind,
@@ -304,7 +334,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         "calibration": {k: v for k, v in calibration.items() if k != "indistinguishable"},
         "calibration_trusted": result.trusted, "calibrations": result.calibrations,
         "indistinguishable_combinations": len(cal.indistinguishable),
-        "plays": plays, "stopped": result.stopped,
+        "plays": plays, "stopped": result.stopped, "refused": result.refused, "limits": loop.limits.describe(),
         "best_play": best.index if best else None,
         "final_drive": f"drive_{best.index}{x}" if best else None,
         "final_measured": f"measured_{best.index}{x}" if best else None,

@@ -11,8 +11,8 @@ from ..errors import MicrovibError
 from .app import app, user_errors
 
 wheel_app = typer.Typer(no_args_is_help=True, rich_markup_mode=None,
-                        help="A reaction wheel from its measurements: wheel fit, wheel record.")
-app.add_typer(wheel_app, name="wheel", short_help="A wheel from its records: wheel fit, wheel record.")
+                        help="A reaction wheel from its measurements: wheel fit, wheel record, wheel check, wheel psd.")
+app.add_typer(wheel_app, name="wheel", short_help="A wheel from its records: fit, record, check, psd.")
 
 
 def _vector(text: str, option: str):
@@ -34,7 +34,8 @@ def fit(records: list[Path] = typer.Argument(..., help="Record CSVs (time,Fx,Fy,
         report: Optional[Path] = typer.Option(None, "--report", file_okay=False,
                                               help="Folder for the report: index.html and fit.json."),
         spin_axis: str = typer.Option("0,0,1", "--spin-axis", help="The spin axis in the table's frame, x,y,z."),
-        centre: str = typer.Option("0,0,0", "--centre", help="The wheel's centre in the table's frame, x,y,z [m]."),
+        centre: str = typer.Option("0,0,0.05", "--centre", help="The wheel's centre in the table's frame, x,y,z [m] "
+                                                                 "(the default is where wheel record puts it)."),
         band: Optional[tuple[float, float]] = typer.Option(None, "--band", metavar="LO HI",
                                                            help="Frequencies fitted [Hz]; by default from half "
                                                                 "the lowest fundamental to 0.4 of the sample rate."),
@@ -69,7 +70,7 @@ def fit(records: list[Path] = typer.Argument(..., help="Record CSVs (time,Fx,Fy,
         raise MicrovibError("--spin-axis must not be zero")
     if band is not None and not 0 < band[0] < band[1]:
         raise MicrovibError(f"--band must be 0 < LO < HI, got {band[0]:g} {band[1]:g}")
-    typer.echo(f"reading {len(records)} records ...", err=True)
+    typer.echo(f"reading {len(records)} record{'s' if len(records) != 1 else ''} ...", err=True)
     recs = read_records(records)
     result = fit_wheel(recs, axis=axis_table, centre=centre_table, band=band,
                        speed_step_hz=None if speed_step is None else speed_step / 60,
@@ -81,13 +82,18 @@ def fit(records: list[Path] = typer.Argument(..., help="Record CSVs (time,Fx,Fy,
                 f"{60 * result.speeds_hz.min():.0f}-{60 * result.speeds_hz.max():.0f} rpm",
                 "speed_rpm may be set to any speed in measured_speed_rpm; axis and position place it on the simulator"]
     write_text(out, wheel_toml(model, name=f"fitted from {Path(records[0]).parent}", comments=comments))
-    typer.echo(f"{'h':>9} {'confidence':>10}  " + "  ".join(f"{c:>22}" for c in result.channels))
+    units = {c: "kg m^2" if c.endswith("moment") else "kg m" for c in result.channels}
+    typer.echo(f"{'h':>9} {'confidence':>10}  " + "  ".join(f"{c + ' C [' + units[c] + '] (SNR)':>30}"
+                                                              for c in result.channels))
     for h in result.harmonics:
-        cells = [f"{h.coefficient[c]:>11.4g} ±{h.coefficient_sigma[c]:<9.2g}" if c in h.coefficient else f"{'-':>22}"
-                 for c in result.channels]
+        cells = [f"{h.coefficient[c]:>10.4g} ±{h.coefficient_sigma[c]:<8.2g} ({h.snr[c]:>6.3g})" if c in h.coefficient
+                 else f"{'-':>30}" for c in result.channels]
         typer.echo(f"{h.order:>9.4f} {h.confidence:>10.2f}  " + "  ".join(cells))
-    for m in result.modes:
-        typer.echo(f"mode {m.kind}: f0 {m.frequency:.5g} Hz, gyroscopic {m.gyroscopic:.4g}, damping {m.damping:.4g}")
+    for m, sd in zip(result.modes, result.mode_fit.sigma):
+        shares = ", ".join(f"{c} {g:.3g}" for c, g in m.gains.items())
+        typer.echo(f"mode {m.kind} ({m.transmission}): f0 {m.frequency:.5g} ± {sd['frequency']:.2g} Hz, gyroscopic "
+                   f"{m.gyroscopic:.4g} ± {sd['gyroscopic']:.2g}, damping {m.damping:.4g} ± {sd['damping']:.2g}, "
+                   f"share {shares}")
     for c in result.channels:
         measured, modelled = result.band_rms(c)
         err = 100 * (modelled / measured - 1)
@@ -160,7 +166,8 @@ def check(record_file: Path = typer.Argument(..., dir_okay=False, help="A consta
                                                                help="Steady part of --measured [s]; its middle "
                                                                     "80 % by default."),
           spin_axis: str = typer.Option("0,0,1", "--spin-axis", help="The spin axis in the table's frame, x,y,z."),
-          centre: str = typer.Option("0,0,0", "--centre", help="The wheel's centre in the table's frame [m]."),
+          centre: str = typer.Option("0,0,0.05", "--centre", help="The wheel's centre in the table's frame [m] (the "
+                                                                   "default is where wheel record puts it)."),
           config: Optional[Path] = typer.Option(None, "--config", dir_okay=False,
                                                 help="Model file whose mount point the wheel is placed about; the "
                                                      "paper's simulator when omitted."),

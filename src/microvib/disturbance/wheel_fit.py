@@ -29,19 +29,21 @@ Steps (each with its own module's derivation):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal, stats
+from scipy import stats
 
 from .order_tracking import track_orders
 from .spectrum import extract_tones
-from .wheel import CHANNEL_AXES, CHANNEL_NAMES, ROTATING_CHANNELS, Harmonics, SpeedProfile, WheelModel
+from .wheel import CHANNEL_AXES, CHANNEL_NAMES, Harmonics, SpeedProfile, WheelModel
 from .wheel_ladder import FALSE_CHANNEL, FALSE_HARMONIC, OrderSpectra, rice_fit, search_cells, search_orders, \
     weighted_exponential_sf
-from .wheel_mode_fit import fit_modes, series_channel
+from .wheel_mode_fit import fit_modes
 from .wheel_modes import amplification
-from .wheel_spectra import floor_of, in_angle, log_bands, narrow_peaks, segments_of, spectrum, welch_length
+from .wheel_floors import CUT_LINES, FloorModel, band_floors, branch_spectra, floors_of, harmonic_lines, steady, \
+    strong_lines
+from .wheel_spectra import segments_of, spectrum, welch_length
 
 MIN_SEGMENTS = 3
 #: Two harmonics closer in a segment than this share of its resolution cell ``1 / revolutions`` are fitted
@@ -51,10 +53,6 @@ CROWDED = 0.75
 SAME_ORDER_SIGMAS = 3.0
 #: A harmonic's share of segments where it stands this many standard errors out is its ``confidence``.
 SEGMENT_SNR = 3.0
-_BANDS_PER_DECADE = 150
-_MODEL_GRID = 4000          # log-spaced frequencies on which the floor model is tabulated per segment
-_LOCAL = 40                 # Welch lines either side of the measured floor's local ratio to the model
-_CUT_LINES = 4              # lines of the coarse Welch spectrum cut either side of a harmonic from the floor
 
 __all__ = ["CHANNEL_AXES", "FittedHarmonic", "WheelFit", "fit_wheel", "tracking_noise_factor"]
 
@@ -159,16 +157,12 @@ def tracking_noise_factor(n: int = 4096) -> float:
     return float(np.sqrt(n * (inv @ t.T @ ((w**2)[:, None] * t) @ inv)[0, 0]))
 
 
-def _steady(seg) -> bool:
-    return bool(np.ptp(np.gradient(seg.angle, seg.time)) <= 2e-3 * 2 * np.pi * seg.speed_hz)
-
-
 def _phasors(seg, orders):
     """``(phasors (k, 6) referred to the wheel's angle, the samples they make (n, 6))`` of the harmonics ``orders``
     in a segment: at their frequencies (steady) or in angle (a run)."""
     local = np.nan_to_num(seg.local)
     t = seg.time - seg.time[0]
-    if _steady(seg):
+    if steady(seg):
         p = extract_tones(t, local, orders * seg.speed_hz, return_noise=False)
         arg = 2 * np.pi * np.outer(t, orders * seg.speed_hz)
         made = np.sin(arg) @ p.real + np.cos(arg) @ p.imag
@@ -187,168 +181,6 @@ def _phasors(seg, orders):
 def _channel_phasor(p, channel):
     axes = CHANNEL_AXES[channel]
     return (p[..., axes[1]] - 1j * p[..., axes[0]]) / 2 if len(axes) == 2 else p[..., axes[0]]
-
-
-class _FloorModel:
-    """The fitted floor and modes tabulated per segment: ``psd(channel, f, j)`` per axis and ``gain(channel, f, j)``,
-    ``Omega_j^2 |T_c|``, for the ladder's statistics.
-
-    With the measured floors (``frequency`` (m,), ``floors[c]`` (b, m)), the model's PSD is corrected by their
-    local ratio to it, a running mean over ``2 _LOCAL + 1`` Welch lines: where the model misses the floor (at a
-    mode's sharp peak, say), the noise a harmonic is judged against is still the one measured there."""
-
-    def __init__(self, mode_fit, speeds, band, frequency=None, floors=None):
-        self.fit, self.speeds = mode_fit, speeds
-        self.grid = np.geomspace(band[0], band[1], _MODEL_GRID)
-        self.frequency, self.floors = frequency, floors
-        self._cache = {}
-
-    def _table(self, channel, j):
-        key = (channel, j)
-        if key not in self._cache:
-            nu = self.speeds[j]
-            name = _forward(channel)
-            branch = series_channel(name)[1]
-            psd = self.fit.floor.at(channel, self.grid, self.fit.modes, nu, branch) ** 2
-            gain = (2 * np.pi * nu) ** 2 * np.abs(amplification(self.fit.modes, channel, self.grid, nu))
-            ratio = None
-            if self.floors is not None and name in self.floors:
-                inside = (self.frequency >= self.grid[0]) & (self.frequency <= self.grid[-1])
-                f = self.frequency[inside]
-                model = self.fit.floor.at(channel, f, self.fit.modes, nu, branch) ** 2
-                local = self.floors[name][j][inside] / np.maximum(model, 1e-300)
-                valid = np.isfinite(local)                  # the harmonics' lines are gaps in the floor
-                kernel = np.ones(2 * _LOCAL + 1)
-                total = np.convolve(np.pad(np.where(valid, local, 0.0), _LOCAL, mode="edge"), kernel, mode="valid")
-                count = np.convolve(np.pad(valid.astype(float), _LOCAL, mode="edge"), kernel, mode="valid")
-                smooth = np.where(count > 0, total / np.maximum(count, 1), 1.0)
-                ratio = (np.log(f), np.log(np.maximum(smooth, 1e-300)))
-            self._cache[key] = (np.log(np.maximum(psd, 1e-300)), np.log(np.maximum(gain, 1e-300)), ratio)
-        return self._cache[key]
-
-    def psd(self, channel, f, j):
-        """The floor's PSD [per Hz] at ``f`` in segment ``j`` under what a harmonic of ``channel`` is judged
-        against: for a rotating channel its forward branch (:func:`~.wheel_mode_fit.series_channel`)."""
-        table = self._table(channel, j)
-        out = np.interp(np.log(f), np.log(self.grid), table[0])
-        if table[2] is not None:
-            out = out + np.interp(np.log(f), *table[2])
-        return np.exp(out)
-
-    def gain(self, channel, f, j):
-        return np.exp(np.interp(np.log(f), np.log(self.grid), self._table(channel, j)[1]))
-
-
-def _forward(channel):
-    """The floor series a harmonic of ``channel`` is judged against: a rotating channel's forward branch."""
-    return channel + "+" if channel in ROTATING_CHANNELS else channel
-
-
-def _branch_spectra(segments, nperseg, channels):
-    """Per segment, each rotating channel's two-sided PSD of ``x_1 + i x_2`` at ``+f`` and ``-f`` on the Welch
-    lines: ``{"<c>+": (m,), "<c>-": (m,)}`` (one axis' PSD each where the floor is isotropic)."""
-    out = []
-    for seg in segments:
-        fs = 1.0 / (seg.time[1] - seg.time[0])
-        entry = {}
-        for c in channels:
-            if c not in ROTATING_CHANNELS:
-                continue
-            a, b = CHANNEL_AXES[c]
-            z = np.nan_to_num(seg.local[:, a]) + 1j * np.nan_to_num(seg.local[:, b])
-            _, p = signal.welch(z, fs=fs, window="hann", nperseg=nperseg, noverlap=nperseg // 2,
-                                return_onesided=False)
-            k = np.arange(nperseg // 2 + 1)
-            entry[c + "+"], entry[c + "-"] = p[k], p[(nperseg - k) % nperseg]
-        out.append(entry)
-    return out
-
-
-def _floors(spectra, branches, channels, cut_lines, cut=None):
-    """Each channel's PSD per axis (b, m), and the floor series (:func:`~.wheel_mode_fit.series_channel`: an axial
-    channel's PSD, a rotating one's two branches) with the lines ``cut_lines[j]`` (per segment) bridged."""
-    freq = spectra[0].frequency
-    psd, floors = {}, {}
-    for c in channels:
-        axes = CHANNEL_AXES[c]
-        psd[c] = np.stack([np.mean(sp.psd[:, axes], axis=1) for sp in spectra])
-        names = [c + "+", c + "-"] if c in ROTATING_CHANNELS else [c]
-        for name in names:
-            values = psd[c] if name == c else np.stack([b[name] for b in branches])
-            floors[name] = np.stack([floor_of(freq, values[j], cut_lines[j], gaps=True,
-                                              **({} if cut is None else {"cut": cut})) for j in range(len(spectra))])
-    return psd, floors
-
-
-def _band_floors(freq, floors, band, dof, n_speeds):
-    """Log-band means of the floor series and the weights ``1 / sigma`` [1/dB] of their ``10 log10``."""
-    edges = np.geomspace(band[0], band[1], int(_BANDS_PER_DECADE * np.log10(band[1] / band[0])) + 1)
-    lines = np.histogram(freq, edges)[0]
-    full = lines > 0
-    centres = np.sqrt(edges[:-1] * edges[1:])[full]
-    # each band's width as its mean of Welch lines sees it: its own and the Hann kernel's (a rectangle's of two
-    # lines in spread), in quadrature
-    widths = np.sqrt((edges[1:] - edges[:-1]) ** 2 + (2 * (freq[1] - freq[0])) ** 2)[full]
-    band_floor, weights = {}, {}
-    for name in floors:
-        means, held = zip(*(log_bands(freq, floors[name][j], edges, counts=True) for j in range(n_speeds)))
-        band_floor[name] = np.stack(means)[:, full]
-        # sigma of 10 log10 of a mean of the band's uncut Welch lines with `dof` each (one complex or real axis)
-        weights[name] = np.sqrt(dof * np.stack(held)[:, full] / 2) / 4.343
-    return centres, widths, band_floor, weights
-
-
-def _strong_lines(segments, spectra, band):
-    """Per segment, the Welch lines of its narrow, significant peaks (any axis): cut from the first floor. A run's
-    segment is searched in the wheel's angle, where a harmonic is narrow, and the lines its order sweeps across the
-    segment's speeds are cut."""
-    out = []
-    for seg, sp in zip(segments, spectra):
-        lines = set()
-        steady = _steady(seg)
-        if steady:
-            frequency, psd, dof, lo, hi = sp.frequency, sp.psd, sp.dof, band[0], band[1]
-        else:
-            per_rev, data = in_angle(seg)
-            nperseg = sp.frequency.size * 2 - 2
-            frequency, psd = signal.welch(data, fs=per_rev, window="hann", nperseg=nperseg, noverlap=nperseg // 2,
-                                          axis=0)
-            dof, lo, hi = sp.dof, band[0] / seg.speed_hz, band[1] / seg.speed_hz
-            speed = np.gradient(seg.angle, seg.time) / (2 * np.pi)
-        for axis in range(6):
-            if np.all(np.isnan(sp.psd[:, axis])):
-                continue
-            idx, _ = narrow_peaks(frequency, psd[:, axis], dof, (lo, hi))
-            if steady:
-                lines.update(int(i) for i in idx)
-            else:
-                lines.update(_swept_lines(frequency[idx], speed, sp.frequency))
-        out.append(np.array(sorted(lines), dtype=int))
-    return out
-
-
-def _swept_lines(orders, speed, frequency):
-    """The lines of ``frequency`` (m,) that harmonics of ``orders`` sweep across a run's ``speed`` (n,) [rev/s]."""
-    df = frequency[1] - frequency[0]
-    out = set()
-    for h in np.atleast_1d(orders):
-        lo, hi = h * np.min(speed), h * np.max(speed)
-        out.update(range(int(np.floor(lo / df)), int(np.ceil(hi / df)) + 1))
-    return out
-
-
-def _harmonic_lines(segments, orders, frequency):
-    """Per segment, the lines of ``frequency`` that the harmonics ``orders`` hold: a steady segment's one line each,
-    a run's the range each sweeps."""
-    df = frequency[1] - frequency[0]
-    out = []
-    for seg in segments:
-        if _steady(seg):
-            out.append(np.unique(np.round(np.asarray(orders) * seg.speed_hz / df).astype(int)))
-        else:
-            speed = np.gradient(seg.angle, seg.time) / (2 * np.pi)
-            out.append(np.array(sorted(_swept_lines(orders, speed, frequency)), dtype=int))
-    return out
 
 
 def _merge(detections, resolution):
@@ -394,7 +226,7 @@ class _Ladder:
             crowded = np.any(gap < CROWDED, axis=1)
             self.phasors[j, crowded] = np.nan
         self.speeds, self.duration = speeds, np.array([s.duration for s in segments])
-        self.noise_factor = np.array([1.0 if _steady(s) else tracking_noise_factor() for s in segments])
+        self.noise_factor = np.array([1.0 if steady(s) else tracking_noise_factor() for s in segments])
 
     def residual(self):
         """Each segment's samples less what the harmonics found make there (steady segments; runs as they are)."""
@@ -460,7 +292,7 @@ def fit_wheel(records, *, axis=(0.0, 0.0, 1.0), centre=(0.0, 0.0, 0.0), band=Non
     shortest = min(s.time.size for s in segments)
     fine_n = 2 * nperseg if shortest >= 3 * nperseg else nperseg
     fine_spectra = [spectrum(s, fine_n) for s in segments] if fine_n != nperseg else spectra
-    ffreq, fine_df, fdof = fine_spectra[0].frequency, fine_spectra[0].frequency[1], fine_spectra[0].dof
+    ffreq, fdof = fine_spectra[0].frequency, fine_spectra[0].dof
     ratio = fine_n // nperseg
 
     def fine_lines(lines):
@@ -468,18 +300,18 @@ def fit_wheel(records, *, axis=(0.0, 0.0, 1.0), centre=(0.0, 0.0, 0.0), band=Non
                 else a for a in lines]
 
     # 2. the floor and the modes from the floors alone
-    branches = _branch_spectra(segments, fine_n, channels)
-    strong = fine_lines(_strong_lines(segments, spectra, band))
-    cut = ratio * _CUT_LINES                 # the same width in hertz at either resolution
-    _, floors = _floors(fine_spectra, branches, channels, strong, cut)
+    branches = branch_spectra(segments, fine_n, channels)
+    strong = fine_lines(strong_lines(segments, spectra, band))
+    cut = ratio * CUT_LINES                 # the same width in hertz at either resolution
+    _, floors = floors_of(fine_spectra, branches, channels, strong, cut)
     psd = {c: np.stack([np.mean(sp.psd[:, CHANNEL_AXES[c]], axis=1) for sp in spectra]) for c in channels}
-    centres, widths, band_floor, weights = _band_floors(ffreq, floors, band, fdof, speeds.size)
+    centres, widths, band_floor, weights = band_floors(ffreq, floors, band, fdof, speeds.size)
     say("fitting the modes and the floor")
     mode_fit = fit_modes(speeds, centres, band_floor, weights, band, spans=widths)
     say(f"{len(mode_fit.modes)} modes in the floor, reduced chi-square {mode_fit.reduced_chi2:.3g}")
 
     def search(data, exclude, window="hann"):
-        model = _FloorModel(mode_fit, speeds, band, ffreq, floors)
+        model = FloorModel(mode_fit, speeds, band, ffreq, floors)
         spectra_o = OrderSpectra(segments, channels, data, window)
         return {c: search_orders(spectra_o, c, model.psd, model.gain, band, min_segments=MIN_SEGMENTS,
                                  exclude=exclude.get(c, ()), progress=say) for c in channels}
@@ -488,7 +320,7 @@ def fit_wheel(records, *, axis=(0.0, 0.0, 1.0), centre=(0.0, 0.0, 0.0), band=Non
         """Harmonics from detections: the ladder's phasors and each channel's presence."""
         merged = _merge(found, 1.0 / max(abs(s.angle[-1] - s.angle[0]) / (2 * np.pi) for s in segments))
         ladder = _Ladder(segments, [o for o, _, _ in merged], band)
-        model = _FloorModel(mode_fit, speeds, band, ffreq, floors)
+        model = FloorModel(mode_fit, speeds, band, ffreq, floors)
         entries = []
         for i, (order, sigma, searched) in enumerate(merged):
             for c in channels:
@@ -506,11 +338,11 @@ def fit_wheel(records, *, axis=(0.0, 0.0, 1.0), centre=(0.0, 0.0, 0.0), band=Non
     say(f"{len(merged)} harmonics, {len(entries)} harmonic-channel entries")
 
     def refit_modes(start):
-        lines = _harmonic_lines(segments, ladder.orders, ffreq)
+        lines = harmonic_lines(segments, ladder.orders, ffreq)
         lines = [np.union1d(a, b) for a, b in zip(lines, strong)]
-        _, fl = _floors(fine_spectra, branches, channels, lines, cut)
-        ce, wd, bf, wt = _band_floors(ffreq, fl, band, fdof, speeds.size)
-        model = _FloorModel(mode_fit, speeds, band, ffreq, floors)
+        _, fl = floors_of(fine_spectra, branches, channels, lines, cut)
+        ce, wd, bf, wt = band_floors(ffreq, fl, band, fdof, speeds.size)
+        model = FloorModel(mode_fit, speeds, band, ffreq, floors)
         tones = []
         for i, c, _ in entries:
             amp, sd, _ = ladder.channel(i, c, model)
@@ -530,7 +362,7 @@ def fit_wheel(records, *, axis=(0.0, 0.0, 1.0), centre=(0.0, 0.0, 0.0), band=Non
             f"{len(entries)} entries")
         mode_fit, floors = refit_modes(mode_fit.modes)
     # 5. coefficients through the modes
-    model = _FloorModel(mode_fit, speeds, band, ffreq, floors)
+    model = FloorModel(mode_fit, speeds, band, ffreq, floors)
     modes = mode_fit.modes
     harmonics = {}
     omega2 = (2 * np.pi * speeds) ** 2

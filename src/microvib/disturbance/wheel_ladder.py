@@ -147,7 +147,7 @@ class OrderSpectra:
     """
 
     def __init__(self, segments, channels, data=None, window="hann"):
-        from .wheel import CHANNEL_AXES
+        from .wheel_channels import CHANNEL_AXES
         from .wheel_spectra import in_angle, resample_in_angle
 
         self.speeds = np.array([s.speed_hz for s in segments])
@@ -178,7 +178,7 @@ class OrderSpectra:
         ``floor_psd(channel, f, j)`` is the floor's one-sided PSD per axis at ``f`` [Hz] in segment ``j``;
         ``gain(channel, f, j)`` the harmonic's ``Omega_j^2 |T_c|`` there for ``C = 1``.
         """
-        from .wheel import ROTATING_CHANNELS
+        from .wheel_channels import ROTATING_CHANNELS
 
         rotating = channel in ROTATING_CHANNELS
         k, m = len(self.entries), orders.size

@@ -59,6 +59,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .wheel_channels import ROTATING_CHANNELS
+
 #: Kinds of mode: the rocking mode's two whirls, and the translation modes.
 MODE_KINDS = ("forward_whirl", "backward_whirl", "axial", "radial")
 #: How a mode passes a channel's source to the table (see the module's derivation).
@@ -157,8 +159,6 @@ def amplification(modes, channel: str, frequency, speed_hz):
 def floor_gain(modes, channel: str, frequency, speed_hz, rotating: bool | None = None):
     """The RMS gain of the broadband floor on one axis of ``channel``: ``sqrt((|T_+|^2 + |T_-|^2) / 2)`` for a
     rotating channel (radial force, rocking moment), ``|T_+|`` for an axial one."""
-    from .wheel import ROTATING_CHANNELS
-
     plus = np.abs(branch_gain(modes, channel, frequency, speed_hz, "+"))
     if not (channel in ROTATING_CHANNELS if rotating is None else rotating):
         return plus

@@ -50,6 +50,7 @@ SCHEMA: dict[str, dict[str, tuple[str, bool, str]]] = {
         "damping": ("N s/m", False, "number"),
         "max_force": ("N", False, "number"),
         "max_stroke": ("m", False, "number"),
+        "max_rms_force": ("N", False, "number"),
     },
     # optional: a drive of leg forces whose legs give force_gain times the command (a calibration's result)
     "drive": {
@@ -67,6 +68,7 @@ SCHEMA: dict[str, dict[str, tuple[str, bool, str]]] = {
         "current_bandwidth": ("Hz", False, "number"),
         "max_current": ("A", False, "number"),
         "max_voltage": ("V", False, "number"),
+        "max_rms_current": ("A", False, "number"),
     },
 }
 
@@ -89,6 +91,7 @@ MODEL_FILE_KEYS = {
     "mount_offset": "geometry.mount_offset",
     "max_force": "legs.max_force",
     "max_stroke": "legs.max_stroke",
+    "max_rms_force": "legs.max_rms_force",
     "force_gain": "drive.force_gain",
 }
 
@@ -220,7 +223,7 @@ def simulator_from_dict(values: dict) -> Simulator:
     elif inertia.shape != (3, 3):
         raise ModelError("platform.inertia",
                          f"must be three principal values or a 3x3 matrix, got shape {inertia.shape}")
-    opt = {k: number("legs", k, legs[k]) for k in ("max_force", "max_stroke") if k in legs}
+    opt = {k: number("legs", k, legs[k]) for k in ("max_force", "max_stroke", "max_rms_force") if k in legs}
     if "actuators" in values:
         opt["actuators"] = actuators_from_dict(values["actuators"])
     if "force_gain" in values.get("drive", {}):
@@ -280,7 +283,7 @@ def actuators_from_dict(table: dict):
     options = {key: per_channel("actuators", key, table[key], 6)
                for key in ("force_constant", "resistance", "inductance", "amplifier_gain") if key in table}
     options.update({key: number("actuators", key, table[key])
-                    for key in ("current_bandwidth", "max_current", "max_voltage") if key in table})
+                    for key in ("current_bandwidth", "max_current", "max_voltage", "max_rms_current") if key in table})
     return Actuators(amplifier=amplifier, **options)
 
 
@@ -337,7 +340,8 @@ def model_file_text(sim: Simulator, comment: str, measurement: dict | None = Non
               "[legs]"]
     lines += [f"{key} = {fmt(getattr(sim, key))}" for key in ("upper_mass", "upper_com", "upper_inertia", "lower_mass",
                                                               "lower_com", "lower_inertia", "stiffness", "damping")]
-    lines += [f"{key} = {fmt(getattr(sim, key))}" for key in ("max_force", "max_stroke") if getattr(sim, key) is not None]
+    lines += [f"{key} = {fmt(getattr(sim, key))}" for key in ("max_force", "max_stroke", "max_rms_force")
+              if getattr(sim, key) is not None]
     drive = [f"force_gain = {fmt(sim.force_gain.tolist())}"] if np.any(sim.force_gain != 1.0) else []
     if path is not None:
         drive += [f"hold = {fmt(path.hold)}", f"delay = {fmt(path.delay)}"]
@@ -348,7 +352,8 @@ def model_file_text(sim: Simulator, comment: str, measurement: dict | None = Non
         lines += ["", "[actuators]", f"force_constant = {fmt(coils.force_constant.tolist())}",
                   f"resistance = {fmt(coils.resistance.tolist())}", f"inductance = {fmt(coils.inductance.tolist())}",
                   f"amplifier = {fmt(coils.amplifier)}", f"amplifier_gain = {fmt(coils.amplifier_gain.tolist())}"]
-        lines += [f"{key} = {fmt(getattr(coils, key))}" for key in ("current_bandwidth", "max_current", "max_voltage")
+        lines += [f"{key} = {fmt(getattr(coils, key))}" for key in ("current_bandwidth", "max_current", "max_voltage",
+                                                                    "max_rms_current")
                   if getattr(coils, key) is not None]
     if measurement is not None:
         measurement = dict(measurement)

@@ -56,14 +56,14 @@ from ..disturbance.targets import ToneTable
 from ..disturbance.wheel import WheelModel, wheel_tone_table
 from ..errors import LimitError, MicrovibError
 from ..mechanics.modes import normal_modes
-from ..planning.limits import check_drive_limits
-from ..planning.random_drive import check_random_limits
+from ..machine.limits import PlayLimitError, PlayLimits
 from ..planning.request import ramped_over
 from .calibration import MODE_MARGIN, Calibration, calibrate
 from .identification import FrequencyResponse, estimate_frf, random_excitation
 from .iteration import ramped_tones, series_noise_floor_pct, stop_reason
 from .records import low_band_record, tone_phasors
 from .results import Excitation, LoopResult, LoopSettings, Observer, Play, interactive_progress, score
+from .play_checks import design_would_be_better, refuse_beyond_machine
 from .play_learner import PlayLearner
 from .random_control import RandomControl, RandomSettings
 from .steps import (NOISE_MARGIN, GainMemory, Iteration, _needed_duration, _series_errors, _tone_errors, _tone_noise,
@@ -102,10 +102,14 @@ class ClosedLoop:
         (a terminal or a notebook) and silent elsewhere.
     observer : object, optional
         Told of each result as it arrives (methods of :class:`~microvib.loop.results.Observer`).
+    limits : PlayLimits, optional
+        Limits declared beside the design's (a rig file's, say). Every play is checked against the tightest of
+        these, the design's and the player's own (``player.declared_limits``, a :class:`RigPlayer`'s rig) before
+        it is played (:meth:`check_play`); one that would pass a limit is not played.
     """
 
     def __init__(self, design_rig, player, target, settings: LoopSettings = LoopSettings(), *, priors=None,
-                 progress=None, observer=None, random: RandomSettings | None = None):
+                 progress=None, observer=None, random: RandomSettings | None = None, limits: PlayLimits | None = None):
         settings.check()
         self.random = random or RandomSettings()
         self.random.check()
@@ -125,6 +129,25 @@ class ClosedLoop:
         self.observer = observer or Observer()
         self.tones = isinstance(target, ToneTable)
         self.highest_mode = float(np.max(normal_modes(design_rig.machine).frequencies_hz))
+        self.limits = ((limits or PlayLimits()) | PlayLimits.declared_by(design_rig.machine, "the design")
+                       | (getattr(player, "declared_limits", None) or PlayLimits()))
+
+    def check_play(self, time, drive, what: str) -> dict:
+        """Refuse (:class:`~microvib.planning.limits.PlayLimitError`) a drive that would pass a declared limit:
+        force, stroke, current and voltage, peak and RMS, as the design predicts them."""
+        return self.limits.check(self.model, time, drive, what=what)
+
+    def clipped_note(self) -> int:
+        """What the player says it clipped of the last play (a rig's drive samples at its coils' limit); told."""
+        clipped = int(getattr(self.player, "last_clipped", 0) or 0)
+        if clipped:
+            self.progress(f"  the rig clipped {clipped} drive samples at its coils' limit in this play")
+        return clipped
+
+    def refuse_beyond_machine(self) -> None:
+        """Before any play: a target the machine cannot make within its limits is refused, with its margin
+        (:func:`.play_checks.refuse_beyond_machine`)."""
+        refuse_beyond_machine(self)
 
     @property
     def model(self):
@@ -148,10 +171,11 @@ class ClosedLoop:
                       f"{s.excitation_level:g} N rms of leg force per leg")
         t, u = random_excitation(sample_rate=s.sample_rate, duration=s.excitation_duration, band=s.excitation_band,
                                  level=self._excitation_level(), ramp=s.excitation_ramp, seed=0)
-        check_drive_limits(self.model, t, u)
+        self.check_play(t, u, "the excitation")
         self.observer.playing(0, "excitation", t, u)
         self.progress("play the excitation")
         y = self._measure(t, u, "the excitation")
+        self.clipped_note()
         excitation = Excitation(t, u, y)
         self.observer.excitation(excitation)
         return excitation
@@ -214,19 +238,20 @@ class ClosedLoop:
     def play(self, time, drive, *, index: int, kind: str, note: str = "") -> Play:
         """Play a drive for the target and compare what it gave with the target."""
         s = self.settings
-        check_drive_limits(self.model, time, drive)
+        self.check_play(time, drive, f"play {index} ({kind})")
         self.observer.playing(index, kind, time, drive)
         self.progress(f"play {index} ({kind})")
         measured = self._measure(time, drive, f"play {index}")
+        clipped = self.clipped_note()
         if self.tones:
             comparison = compare_tones(self.target, time, measured, ramp=s.ramp)
             errors = _tone_errors(comparison)
             _, sigma = _tone_noise(self.target, time, measured, s.ramp)
             play = Play(index, kind, time, drive, measured, comparison, errors, errors["max_vector_error_pct"],
                         sigma, note=note)
-            self.progress(f"  amplitude {errors['max_difference_pct']:.3g} %, phase {errors['max_phase_error_deg']:.3g}"
-                          f" deg, vector {errors['max_vector_error_pct']:.3g} % (largest over tones and channels; "
-                          f"noise {sigma:.2g} % on the weakest tone)")
+            told = (f"  amplitude {errors['max_difference_pct']:.3g} %, phase {errors['max_phase_error_deg']:.3g}"
+                    f" deg, vector {errors['max_vector_error_pct']:.3g} % (largest over tones and channels; "
+                    f"noise {sigma:.2g} % on the weakest tone)")
         else:
             reference = ramped_over(self.target, time, s.ramp)
             band = self.series_band(reference)
@@ -235,10 +260,12 @@ class ClosedLoop:
             floor = series_noise_floor_pct(reference, measured, s.sample_rate, band, drive=drive)
             play = Play(index, kind, time, drive, measured, comparison, errors, errors["rms_error_pct"], floor,
                         reference, note)
-            self.progress(f"  RMS error {play.error:.3g} %, TRAC {errors['trac_min']:.6f} (worst channel; the noise "
-                          f"alone {floor:.2g} %)")
+            told = (f"  RMS error {play.error:.3g} %, TRAC {errors['trac_min']:.6f} (worst channel; the noise "
+                    f"alone {floor:.2g} %)")
         play.errors["noise_floor_pct"] = play.noise_floor_pct
-        self.observer.played(play)
+        play.errors["clipped_samples"] = clipped
+        self.observer.played(play)                  # kept before it is told: nothing printed is lost
+        self.progress(told)
         return play
 
     def series_band(self, reference) -> tuple[float, float]:
@@ -323,8 +350,7 @@ class ClosedLoop:
         """Excite, identify, calibrate, plan, play and iterate until a stop (the module docstring)."""
         s = self.settings
         spectral = isinstance(self.target, SpectralTarget)
-        if spectral:                                # refused before any play where the design cannot make it
-            check_random_limits(self.model, self.target.frequencies, self.target.cpsd, crest=self.random.crest)
+        self.refuse_beyond_machine()                # before any play: a target the machine cannot make
         excitation = self.excite()
         frf = self.identify(excitation)
         self.progress("calibrate the design to the identified response and the excitation's low band")
@@ -338,9 +364,10 @@ class ClosedLoop:
         self.observer.calibrated(cal, trusted)
         result = LoopResult(excitation, frf, cal, trusted)
         if spectral:
-            result.stopped = RandomControl(self, self.target, self.random, self.step_response(cal, trusted, frf),
-                                           cal.model if trusted else self.model,
-                                           cal.rig if trusted else self.design_rig).run(result.plays)
+            control = RandomControl(self, self.target, self.random, self.step_response(cal, trusted, frf),
+                                    cal.model if trusted else self.model, cal.rig if trusted else self.design_rig)
+            result.stopped = control.run(result.plays)
+            result.refused = getattr(control, "refused", None)
         else:
             self._iterate(result, frf)
         best = result.best
@@ -389,6 +416,9 @@ class ClosedLoop:
         for k in range(1, s.iterations + 1):
             try:
                 play = self.play(pending["time"], pending["drive"], index=k, kind=pending["kind"], note=pending["note"])
+            except PlayLimitError as exc:
+                result.stopped, result.refused = f"stopped before playing it: {exc}", exc.summary()
+                return
             except LimitError as exc:
                 result.stopped = f"the next drive would exceed a limit ({exc}); stopped before playing it"
                 return
@@ -441,37 +471,8 @@ class ClosedLoop:
             last_step = (play, made, change)
 
     def _design_would_be_better(self, play: Play, response_at) -> bool:
-        """Whether the design's own plan would have given a smaller error than ``play`` (the model's plan):
-        the play's measurement plus the response to the difference of the two drives."""
-        s = self.settings
-        try:
-            t, d_design = self.plan(self.design_rig, float(play.time[-1] - play.time[0]))
-        except LimitError:
-            return False
-        if d_design.shape != play.drive.shape:
-            return False
-        delta = d_design - play.drive
-        if self.tones:
-            window = (play.time[0] + s.ramp, play.time[-1] - s.ramp)
-            from ..disturbance.spectrum import extract_tones
-            D = extract_tones(play.time, delta, self.target.frequencies, window)
-            predicted_y = play.comparison.achieved + np.einsum("kij,kj->ki", response_at(self.target.frequencies), D)
-            r = play.comparison.target
-            with np.errstate(divide="ignore", invalid="ignore"):
-                err = np.where(np.abs(r) > 0, 100 * np.abs(predicted_y - r) / np.abs(r), np.nan)
-            predicted = float(np.nanmax(err))
-        else:
-            n = play.time.size
-            f = np.fft.rfftfreq(n, 1.0 / s.sample_rate)
-            band = self.series_band(play.reference)
-            lines = (f >= band[0]) & (f <= band[1]) & (f > 0)
-            change = np.zeros((f.size, 6), complex)
-            change[lines] = np.einsum("fij,fj->fi", response_at(f[lines]), np.fft.rfft(delta, axis=0)[lines])
-            predicted_y = play.measured + np.fft.irfft(change, n=n, axis=0)
-            predicted = float(np.nanmax(compare_series(play.time, play.reference, predicted_y, band=band,
-                                                       ramp=s.ramp).rms_error_pct))
-        self.progress(f"  the design's plan would give about {predicted:.3g} % (predicted from this play)")
-        return predicted < play.error
+        """Whether the design's own plan would have given a smaller error than ``play`` (:func:`.play_checks.design_would_be_better`)."""
+        return design_would_be_better(self, play, response_at)
 
     def _next_step(self, play: Play, made: dict, learner, memory):
         """The next candidate from ``play`` (made as ``made``), and the step's phasors (tones) or drive change.

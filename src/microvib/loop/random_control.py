@@ -45,7 +45,7 @@ from ..disturbance.cross_spectra import (RunningWelch, SpectralComparison, chi2_
 from ..disturbance.spectral_target import CHANNELS, SpectralTarget, coherence_of
 from ..errors import LimitError, MicrovibError, RequestError
 from ..mechanics.modes import normal_modes
-from ..planning.limits import check_drive_limits
+from ..machine.limits import PlayLimitError
 from ..planning.random_drive import check_random_limits, drive_cpsd, frame_lines, synthesize
 
 #: A line of the running estimate aborts only beyond the abort band by more than the averaging allows at this
@@ -271,7 +271,8 @@ class RandomControl:
     def drive_matrix(self) -> np.ndarray:
         """The first drive's matrix at full level on the target's lines: the drive's (spectral) or the
         reference wrench's that the drive is planned for (planned)."""
-        check_random_limits(self.model, self.target.frequencies, self.target.cpsd, crest=self.settings.crest)
+        check_random_limits(self.loop.limits.applied_to(self.model), self.target.frequencies, self.target.cpsd,
+                            crest=self.settings.crest)
         return self.target.cpsd.copy() if self.planned else drive_cpsd(self.H, self.target.cpsd)
 
     def schedule(self) -> list[tuple[str, float]]:
@@ -285,6 +286,9 @@ class RandomControl:
         for k, (kind, level) in enumerate(self.schedule(), start=1):
             try:
                 play = self.play(Sd, level, index=k, kind=kind)
+            except PlayLimitError as exc:
+                self.refused = exc.summary()
+                return f"stopped before playing it: {exc}"
             except LimitError as exc:
                 return f"play {k}'s drive would exceed a limit ({exc}); stopped before playing it"
             plays.append(play)
@@ -361,7 +365,7 @@ class RandomControl:
                                      duration=float(drive.time[-1]), ramp=s.ramp,
                                      washout=WASHOUT_LINES / self.target.band[0])
             drive = dataclasses.replace(drive, time=time, drive=planned)
-        check_drive_limits(self.loop.model, drive.time, drive.drive)
+        self.loop.check_play(drive.time, drive.drive, f"play {index} ({level_db:+g} dB)")
         self.loop.observer.playing(index, kind, drive.time, drive.drive)
         self.loop.progress(f"play {index} ({kind}): {s.play_duration:g} s, {int(np.sum(drive.clipped))} samples "
                            f"clipped at {s.crest:g} sigma")
@@ -371,6 +375,7 @@ class RandomControl:
             self.loop.player, drive.time, drive.drive, monitor, block=self.frame.size - 1, shutdown=s.shutdown)
         seconds["play_and_watch"] = _time.perf_counter() - started - seconds["synthesis"]
         seconds["watch"] = monitor.seconds
+        rig_clipped = self.loop.clipped_note()
         started = _time.perf_counter()
         comparison, errors = None, {}
         if monitor.welch.segments:
@@ -379,6 +384,7 @@ class RandomControl:
             beyond = np.abs(np.nan_to_num(comparison.db_error)) > s.warning_db
             if np.any(beyond):
                 monitor.warnings.append(f"{int(np.count_nonzero(beyond))} lines beyond +-{s.warning_db:g} dB")
+        errors["rig_clipped_samples"] = rig_clipped
         seconds["comparison"] = _time.perf_counter() - started
         return RandomPlay(index, kind, level_db, time, played, measured, comparison, errors, drive.clipped,
                           monitor.warnings, aborted, seconds)

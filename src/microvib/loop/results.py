@@ -130,6 +130,7 @@ class LoopResult:
     stopped: str = ""
     calibrations: int = 1           #: fits made (the first, and refits with plays)
     learnt: object = None           #: the responses learnt from the plays (:class:`~.play_learner.PlayLearner`)
+    refused: dict | None = None     #: the play a limit refused (:meth:`~microvib.planning.limits.PlayLimitError.summary`)
 
     @property
     def best(self) -> Play | None:

@@ -342,10 +342,11 @@ class VirtualRig(KeepsDerived):
         """The measured wrench (n, 6) for a drive of leg forces (n, 6) at uniform ``time`` (:class:`Player`)."""
         return self.run(time, drive).measured
 
-    def stream(self, blocks: Iterable[tuple[np.ndarray, np.ndarray]]) -> Iterator[np.ndarray]:
+    def stream(self, blocks: Iterable[tuple[np.ndarray, np.ndarray]], counted=None) -> Iterator[np.ndarray]:
         """Each block's measured wrench (k, 6) as it is played (a streaming :class:`Player`: the caller may
         change the blocks it gives from what it measured, as a controller's abort does). Where the machine leaves
-        its range (``fidelity="auto"``) the next fidelity plays the blocks from the start again and goes on."""
+        its range (``fidelity="auto"``) the next fidelity plays the blocks from the start again and goes on.
+        ``counted.last_clipped``, where given, adds up the drive samples clipped at the coils' limit."""
         given, live, yielded, rig = [], iter(blocks), 0, self     # the blocks taken so far, for a replay
         while True:
             # with fidelity="auto", as a whole play does: the next machine from the start, its blocks after those
@@ -355,6 +356,8 @@ class VirtualRig(KeepsDerived):
                 for k, piece in enumerate(rig.run_blocks(taken)):
                     if k >= yielded:
                         yielded += 1
+                        if counted is not None:
+                            counted.last_clipped += int(piece.saturated_samples)
                         yield piece.measured
                 return
             except TooLargeForLinear as fall:
@@ -507,24 +510,3 @@ class VirtualRig(KeepsDerived):
             start = float(time[-1])
             history_t = np.concatenate([history_t, time])[-keep_before:]
             history_d = np.concatenate([history_d, drive])[-keep_before:]
-
-
-class RigPlayer:
-    """The virtual rig as a :class:`Player` whose noise differs from play to play, as hardware's: drawn from the
-    rig's seed and the drive's bytes (the same drive, the same measurement)."""
-
-    def __init__(self, rig: VirtualRig):
-        self.rig = rig
-
-    def play(self, time, drive):
-        digest = hashlib.sha256(np.ascontiguousarray(drive, dtype=float).tobytes()).hexdigest()
-        return self.rig.for_drive(digest).play(time, drive)
-
-    def stream(self, blocks):
-        """:meth:`VirtualRig.stream`, its noise drawn from the first block's bytes."""
-        pieces = iter(blocks)
-        first = next(pieces, None)
-        if first is None:
-            return iter(())
-        digest = hashlib.sha256(np.ascontiguousarray(first[1], dtype=float).tobytes()).hexdigest()
-        return self.rig.for_drive(digest).stream(itertools.chain([first], pieces))

@@ -59,7 +59,9 @@ class Actuators:
     current_bandwidth : float or None
         Current amplifier's loop bandwidth [Hz]; None: ideal.
     max_current, max_voltage : float or None
-        [A], [V]
+        Peak current [A] and voltage [V].
+    max_rms_current : float or None
+        A coil's largest RMS current over a play (its heating) [A].
     """
 
     force_constant: np.ndarray
@@ -70,6 +72,7 @@ class Actuators:
     current_bandwidth: float | None = None
     max_current: float | None = None
     max_voltage: float | None = None
+    max_rms_current: float | None = None
 
     def __post_init__(self):
         for name in ("force_constant", "resistance", "inductance", "amplifier_gain"):
@@ -89,7 +92,7 @@ class Actuators:
                 raise ModelError("actuators.current_bandwidth", "applies to a current amplifier only")
             if not (np.isfinite(self.current_bandwidth) and self.current_bandwidth > 0):
                 raise ModelError("actuators.current_bandwidth", f"must be positive, got {self.current_bandwidth!r}")
-        for name in ("max_current", "max_voltage"):
+        for name in ("max_current", "max_voltage", "max_rms_current"):
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
                 raise ModelError(f"actuators.{name}", f"must be positive, got {value!r}")

@@ -158,6 +158,8 @@ class Simulator(KeepsDerived):
     mount_offset: float = 0.0
     max_force: float | None = None
     max_stroke: float | None = None
+    #: A coil's largest RMS force over a play (its heating) [N], or None.
+    max_rms_force: float | None = None
     ujoint_axes: np.ndarray = field(default=None)  # type: ignore[assignment]
     #: The voice coils and amplifiers (:class:`microvib.mechanics.actuators.Actuators`), or None: drives are leg forces.
     actuators: object = None
@@ -264,6 +266,7 @@ PLAUSIBLE = {
     "mount_offset": (0.0, 100.0, "m"),
     "max_force": (1e-9, 1e8, "N"),
     "max_stroke": (1e-12, 10.0, "m"),
+    "max_rms_force": (1e-9, 1e8, "N"),
 }
 #: Largest joint coordinate [m] and largest principal inertia of the platform [kg m^2].
 PLAUSIBLE_COORDINATE = 100.0
@@ -307,7 +310,7 @@ def validate(model: Simulator) -> None:
         value = getattr(model, name)
         if not np.isfinite(value) or value < 0.0:
             raise ModelError(name, f"must be zero or positive, got {value!r}")
-    for name in ("max_force", "max_stroke"):
+    for name in ("max_force", "max_stroke", "max_rms_force"):
         value = getattr(model, name)
         if value is not None and (not np.isfinite(value) or value <= 0.0):
             raise ModelError(name, f"must be positive, got {value!r}")

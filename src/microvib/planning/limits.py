@@ -87,3 +87,7 @@ class DriveMonitor:
         """Per leg: peak force [N], peak stroke [m], peak velocity [m/s]."""
         return [{"leg": i + 1, "peak_force_n": float(self.peak_force[i]), "peak_stroke_m": float(self.peak_stroke[i]),
                  "peak_velocity_m_s": float(self.peak_velocity[i])} for i in range(6)]
+
+
+# Every play is checked against every limit declared: the machine layer holds them (:mod:`..machine.limits`).
+from ..machine.limits import DeclaredLimit, PlayLimitError, PlayLimits, predicted_leg_quantities  # noqa: E402,F401

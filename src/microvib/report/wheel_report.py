@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..disturbance.wheel_fit import CHANNEL_AXES
+from ..disturbance.wheel_ladder import FALSE_CHANNEL, FALSE_HARMONIC
 from ..disturbance.wheel_modes import amplification
 from .plots import png_bytes
 
@@ -99,10 +100,14 @@ def summary(fit) -> dict:
             "harmonics": [{"order": h.order, "order_sigma": h.order_sigma, "confidence": h.confidence,
                            "segments": h.segments, "coefficient": h.coefficient,
                            "coefficient_sigma": h.coefficient_sigma, "empirical_coefficient": h.empirical,
+                           "ladder_snr": h.snr, "false_alarm": h.false_alarm, "searched_in": list(h.searched),
                            "reduced_chi2": h.reduced_chi2}
                           for h in fit.harmonics],
-            "modes": [{"kind": m.kind, "frequency_hz": m.frequency, "damping": m.damping, "gyroscopic": m.gyroscopic,
-                       "gains": m.gains, "sigma": s} for m, s in zip(fit.modes, fit.mode_fit.sigma)],
+            "search_threshold": fit.thresholds,
+            "modes": [{"kind": m.kind, "transmission": m.transmission, "frequency_hz": m.frequency,
+                       "damping": m.damping, "gyroscopic": m.gyroscopic, "gains": m.gains, "sigma": s}
+                      for m, s in zip(fit.modes, fit.mode_fit.sigma)],
+            "transmission_reduced_chi2": fit.mode_fit.transmission_chi2,
             "floor": {"frequency_hz": fit.mode_fit.floor.frequency.tolist(),
                       "asd": {c: v.tolist() for c, v in fit.mode_fit.floor.asd.items()},
                       "relative_sigma": {c: v.tolist() for c, v in (fit.mode_fit.floor_sigma or {}).items()}},
@@ -115,15 +120,17 @@ def wheel_fit_report(fit) -> str:
     rows = "".join(
         f"<tr><td>{h['order']:.4f} &plusmn; {h['order_sigma']:.1g}</td><td>{h['confidence']:.2f} "
         f"({h['segments']})</td>" + "".join(
-            f"<td>{h['coefficient'][c]:.4g} &plusmn; {h['coefficient_sigma'][c]:.2g}</td>" if c in h["coefficient"]
-            else "<td>-</td>" for c in fit.channels)
+            f"<td>{h['coefficient'][c]:.4g} &plusmn; {h['coefficient_sigma'][c]:.2g} (SNR {h['ladder_snr'][c]:.3g})</td>"
+            if c in h["coefficient"] else "<td>-</td>" for c in fit.channels)
         + f"<td>{max(h['reduced_chi2'].values(), default=float('nan')):.3g}</td></tr>" for h in s["harmonics"])
     head = "".join(f"<th>C {c.replace('_', ' ')} [{'kg m^2' if c.endswith('moment') else 'kg m'}]</th>"
                    for c in fit.channels)
-    modes = "".join(f"<tr><td>{m['kind'].replace('_', ' ')}</td><td>{m['frequency_hz']:.5g} &plusmn; "
-                    f"{m['sigma']['frequency']:.2g}</td><td>{m['gyroscopic']:.4g}</td><td>{m['damping']:.4g} &plusmn; "
+    modes = "".join(f"<tr><td>{m['kind'].replace('_', ' ')}</td><td>{m['transmission']}</td><td>{m['frequency_hz']:.5g}"
+                    f" &plusmn; {m['sigma']['frequency']:.2g}</td><td>{m['gyroscopic']:.4g} &plusmn; "
+                    f"{m['sigma']['gyroscopic']:.2g}</td><td>{m['damping']:.4g} &plusmn; "
                     f"{m['sigma']['damping']:.2g}</td><td>"
-                    + ", ".join(f"{c} {g:.3g}" for c, g in m["gains"].items()) + "</td></tr>" for m in s["modes"])
+                    + ", ".join(f"{c} {g:.3g} &plusmn; {m['sigma']['gains'].get(c, float('nan')):.2g}"
+                                for c, g in m["gains"].items()) + "</td></tr>" for m in s["modes"])
     rms_rows = "".join(f"<tr><td>{rpm:.0f}</td>" + "".join(
         f"<td>{s['band_rms'][c]['model_error_pct'][j]:+.1f} / {s['band_rms'][c]['empirical_error_pct'][j]:+.1f}</td>"
         for c in fit.channels) + "</tr>" for j, rpm in enumerate(s["speeds_rpm"]))
@@ -136,12 +143,21 @@ img{{max-width:100%}}</style></head><body>
 <p>{len(fit.sources)} records, {len(fit.speeds_hz)} speeds {s['speeds_rpm'][0]:.0f}-{s['speeds_rpm'][-1]:.0f} rpm,
 band {fit.band[0]:.3g}-{fit.band[1]:.4g} Hz, fitted in {fit.seconds:.1f} s.</p>
 {_img(waterfall_figure(fit), "waterfall")}
-<h2>Harmonics</h2><p>Confidence: the share of the segments whose band holds the harmonic where it was found (in
-brackets, how many). C with its standard error; the model's amplitude is C &Omega;&sup2; times the modes'
-amplification. The residual of each C fit is its reduced chi-square (the largest over the channels here, each
-in <code>fit.json</code>); the floor's is below the modes.</p>
+<h2>Harmonics</h2><p>Each harmonic was searched over all the speeds at once, every channel's orders against the
+fitted floor (a chance of {FALSE_HARMONIC:g} per channel that noise alone makes one), and sought at its order on the
+other channels (a chance of {FALSE_CHANNEL:g} each); each channel's chance for it is in <code>fit.json</code>.
+Confidence: the share of the segments whose band holds the harmonic where it stands three standard errors out (in
+brackets, how many): a harmonic no single record shows can have none. C with its standard error (the modes'
+uncertainty included) and the ladder SNR (C &Omega;&sup2;|T| over its noise, summed in quadrature over the speeds);
+the model's amplitude is C &Omega;&sup2; times the modes' transmissibility |T|. The misfit of each C to the Rice law
+of its amplitudes is its reduced chi-square (the largest over the channels here); the floor's is below the modes.</p>
 <table><tr><th>h</th><th>confidence</th>{head}<th>reduced chi-square</th></tr>{rows}</table>
-<h2>Modes</h2><table><tr><th>kind</th><th>f0 [Hz]</th><th>gyroscopic a</th><th>damping</th><th>gains</th></tr>
+<h2>Modes</h2><p>Transmission: <code>mount</code>, a mass on a spring and damper, the mode acting on everything its
+channel passes; <code>rotor</code>, a spinning rotor's whirl, the forward one acting on what rotates forward and the
+backward on what rotates backward (the guide's derivation). The whirls were fitted both ways (reduced chi-square
+{", ".join(f"{k} {v:.4g}" for k, v in s["transmission_reduced_chi2"].items())}).</p>
+<table><tr><th>kind</th><th>transmission</th><th>f0 [Hz]</th><th>gyroscopic a</th><th>damping</th>
+<th>share of each channel</th></tr>
 {modes}</table><p>Floor fit reduced chi-square {s['floor_reduced_chi2']:.3g}. Floor ASD at its breakpoints
 ({", ".join(f"{f:.3g}" for f in s["floor"]["frequency_hz"])} Hz):</p><ul>{"".join(
     f"<li>{c.replace('_', ' ')}: " + ", ".join(f"{a:.3g} (&plusmn;{100 * r:.2g} %)" for a, r in

@@ -96,7 +96,7 @@ def _campaign(rig, context: Context) -> dict:
     from ..files.model_file import load_model_text
     from ..files.rig_file import model_rig
     from ..loop.closed_loop import ClosedLoop
-    from ..machine.rig import RigPlayer
+    from ..machine.rig_player import RigPlayer
     design = load_model_text(context.design_text, context.design_source)
     loop = ClosedLoop(model_rig(design, context.chain_table), RigPlayer(rig.rig), context.target, context.settings,
                       progress=lambda message: None)
