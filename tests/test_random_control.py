@@ -86,7 +86,7 @@ def test_a_synthesised_drive_is_its_target_within_the_averaging_seamless_and_gau
     S = est.at(target.frequencies)[inner]
     T = target.cpsd[inner][:, :2, :2]
     db = 10 * np.log10(np.real(np.einsum("fii->fi", S)) / np.real(np.einsum("fii->fi", T)))
-    assert np.sqrt(np.mean(db ** 2)) <= 1.15 * noise_rms_db(est.dof)
+    assert abs(np.sqrt(np.mean(db ** 2)) / noise_rms_db(est.dof) - 1) <= 0.1     # one record: +-6 % (1 sigma)
     g2 = np.abs(S[:, 0, 1]) ** 2 / (S[:, 0, 0].real * S[:, 1, 1].real)
     assert abs(np.mean(g2) - 0.7) < 0.02 and np.max(np.abs(g2 - 0.7)) < 0.1
     phase = np.degrees(np.angle(np.mean(S[:, 0, 1] / np.abs(S[:, 0, 1]))))
@@ -280,7 +280,8 @@ def test_the_coherence_sigma_is_the_scatter_of_an_estimated_coherence():
 def test_the_loop_corrects_a_model_off_by_3_5_db_and_5_degrees_of_axis_mixing_to_the_averaging_floor():
     """The drive's matrix from a response whose Fz is 1.5 times the machine's and whose Fx and Fy are mixed by
     5 deg: the first play is off by the model's error; the full matrix correction brings every axis to the
-    floor of the averaging in one play, the lines and coherences within the bands the averaging allows."""
+    floor of the averaging in one play, the lines and coherences within the bands the averaging allows (the
+    lines' of both plays: the drive is corrected from the first's estimate)."""
     from test_loop import _drawn
 
     from microvib.disturbance.cross_spectra import chi2_band_db
@@ -304,8 +305,10 @@ def test_the_loop_corrects_a_model_off_by_3_5_db_and_5_degrees_of_axis_mixing_to
     e = full.errors
     assert full.kind == "full level" and full.aborted is None
     assert all(c["rms_db"] <= 1.3 * e["noise_rms_db"] for c in e["channels"].values()), e["channels"]
+    # a line corrected from the first play's estimate carries that estimate's scatter as well as its own: the
+    # difference of two estimates of nu dof, whose dB scatter is about one estimate's of nu / 2
     count = 4 * target.frequencies.size
-    low, high = chi2_band_db(e["dof"], 0.99 ** (1 / count))
+    low, high = chi2_band_db(e["dof"] / 2, 0.99 ** (1 / count))
     assert low <= np.nanmin(full.comparison.db_error) and np.nanmax(full.comparison.db_error) <= high
     assert e["coherence_beyond_band"] <= 0, e
     assert "statistical floor" in stopped

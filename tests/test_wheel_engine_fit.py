@@ -29,7 +29,7 @@ def _wheel():
                       rng.uniform(0, 2 * np.pi, 5))
     sources = {"radial_force": s2e.channels["radial_force"], "rocking_moment": s2e.channels["rocking_moment"],
                "axial_force": axial}
-    floor = {c: float(np.sqrt(1e-4 * (hm.coefficients.max() * TOP**2) ** 2 / 2)) for c, hm in sources.items()}
+    floor = {c: float(np.sqrt(2e-5 * (hm.coefficients.max() * TOP**2) ** 2 / 2)) for c, hm in sources.items()}
     rotor = RotorOnMount.from_modes(mass=0.6, transverse_inertia=3.0e-4, polar_inertia=4.5e-4, radial_hz=420.0,
                                     radial_damping=0.015, axial_hz=260.0, axial_damping=0.02, rocking_hz=170.0,
                                     rocking_damping=0.012)

@@ -42,6 +42,8 @@ SEGMENTS_AT_ONCE = 256
 PHASE_COHERENCE = 0.1
 #: The default two-sided probability of the statistical band.
 BAND_PROBABILITY = 0.99
+#: Lags of a comparison's line correlation kept (beyond them a Hann window's is below 1e-4).
+CORRELATION_LAGS = 4
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,29 @@ def effective_dof(window, hop: int, segments: int) -> float:
         rho = (np.dot(w[:n - shift], w[shift:]) / power) ** 2
         total += (1 - m / segments) * rho
     return 2.0 * segments / (1.0 + 2.0 * total)
+
+
+def line_correlation(window, hop: int, segments: int, lags: int) -> np.ndarray:
+    """The correlation ``rho_k`` (lags + 1,) of a Welch estimate's ASD at lines ``k = 0 .. lags`` apart, for a
+    spectrum smooth over a few lines: with the DFT values complex Gaussian, ``cov(|X|^2, |Y|^2) = |E X Y*|^2``, so
+
+        rho_k = sum_d (K - |d|) |R_d(k)|^2 / sum_d (K - |d|) |R_d(0)|^2,   R_d(k) = sum_n w_n w_{n + d hop} e^{-2 pi i k n / N}
+
+    over the ``K`` segments' offsets ``d`` (the argument that gives :func:`effective_dof`, carried to two lines;
+    ``rho_1 = 0.44``, ``rho_2 = 0.03`` for a Hann window alone)."""
+    w = np.asarray(window, dtype=float)
+    n = w.size
+    k = np.arange(lags + 1)
+    phase = np.exp(-2j * np.pi * np.outer(k, np.arange(n)) / n)
+    total = np.zeros(lags + 1)
+    for d in range(-(segments - 1), segments):
+        shift = abs(d) * hop
+        if shift >= n:
+            continue
+        product = np.zeros(n)
+        product[:n - shift] = w[:n - shift] * w[shift:]
+        total += (segments - abs(d)) * np.abs(phase @ product) ** 2
+    return total / total[0]
 
 
 class RunningWelch:
@@ -254,6 +279,7 @@ class SpectralComparison:
     target: np.ndarray
     measured: np.ndarray
     dof: float
+    correlation: tuple = (1.0,)      #: its ASD's correlation at lines 0, 1, ... apart (:func:`line_correlation`)
 
     @property
     def active(self) -> np.ndarray:
@@ -342,5 +368,11 @@ class SpectralComparison:
 
 
 def compare_spectra(target: SpectralTarget, estimate: SpectralEstimate) -> SpectralComparison:
-    """The estimate at the target's lines against the target."""
-    return SpectralComparison(target.frequencies, target.cpsd, estimate.at(target.frequencies), estimate.dof)
+    """The estimate at the target's lines against the target, with its lines' correlation
+    (:func:`line_correlation`, :data:`CORRELATION_LAGS` of them)."""
+    m = estimate.frequencies.size
+    n = 2 * (m - 1)                                      # the segment's length (an odd one's differs by a sample)
+    hop = max(1, int(round(n * (1 - estimate.overlap))))
+    rho = line_correlation(signal.get_window(estimate.window, n), hop, estimate.segments, CORRELATION_LAGS)
+    return SpectralComparison(target.frequencies, target.cpsd, estimate.at(target.frequencies), estimate.dof,
+                              tuple(float(r) for r in rho))

@@ -388,7 +388,8 @@ def fit_wheel(records, *, axis=(0.0, 0.0, 1.0), centre=(0.0, 0.0, 0.0), band=Non
         for c in h.coefficient:
             p = _channel_phasor(ladder.phasors[:, i], c) / amplification(modes, c, f, speeds)
             rel = p * np.conj(q)
-            h.phase[c] = float(np.angle(np.nansum(rel / np.maximum(np.abs(rel), 1e-300))))
+            rel = rel[np.isfinite(rel)]
+            h.phase[c] = float(np.angle(np.sum(rel / np.maximum(np.abs(rel), 1e-300))))
     out = [harmonics[i] for i in sorted(harmonics)]
     findings = _findings(out, mode_fit, speeds, band, df)
     return WheelFit(speeds, sorted({s.source for s in segments}), band, out, mode_fit, channels, freq, psd,

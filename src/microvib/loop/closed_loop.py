@@ -189,6 +189,16 @@ class ClosedLoop:
             raise MicrovibError(f"the player's measurement of {what} is not finite everywhere")
         return measured
 
+    def noise_at(self, excitation: Excitation):
+        """The measurement's noise as the excitation shows it: each channel's density read off the lines where
+        its drive has nothing (:func:`~microvib.loop.records.quiet_noise_density`), taken white across the band,
+        as ``f -> (f, 6)`` PSDs [unit^2/Hz]; None where the excitation has too few quiet lines to say."""
+        from .records import quiet_noise_density
+        density = quiet_noise_density(excitation.time, excitation.drive, excitation.measured)
+        if not np.all(np.isfinite(density)):
+            return None
+        return lambda f: np.broadcast_to(density ** 2, (np.size(f), 6)).copy()
+
     def identify(self, excitation: Excitation) -> FrequencyResponse:
         """H1 of the excitation's play over its steady part."""
         s = self.settings
@@ -365,15 +375,20 @@ class ClosedLoop:
         result = LoopResult(excitation, frf, cal, trusted)
         if spectral:
             control = RandomControl(self, self.target, self.random, self.step_response(cal, trusted, frf),
-                                    cal.model if trusted else self.model, cal.rig if trusted else self.design_rig)
+                                    cal.model if trusted else self.model, cal.rig if trusted else self.design_rig,
+                                    noise_at=self.noise_at(excitation))
             result.stopped = control.run(result.plays)
             result.refused = getattr(control, "refused", None)
         else:
             self._iterate(result, frf)
         best = result.best
-        if best is not None:
+        if best is not None and np.isfinite(best.error):
             self.progress(f"{result.stopped}; the best play is play {best.index} ({best.kind}), "
                           f"{best.error:.4g} {'dB RMS' if spectral else '%'}")
+        elif result.plays:
+            self.progress(f"{result.stopped}; no play lasted long enough for an estimate")
+        else:
+            self.progress(f"{result.stopped}; nothing was played")
         return result
 
     def _candidate(self, plan_rig, duration, corrections=None, drive=None, *, kind: str, note: str):

@@ -22,14 +22,24 @@ calibration, as a MIMO random controller runs a test:
    lines (its steady part), the Hermitian positive matrix ``M`` with ``M S_m M = S_t`` (the Riccati solution,
    ``M = P^-1 (P S_t P)^(1/2) P^-1`` with ``P = S_m^(1/2)``; the identity where the play met the target) maps the
    measured wrench's spectrum onto the target's; through the model it is the drive's
-   ``T = H^+ M^b H``, ``S_d <- T S_d T^H``. The power ``b`` per line is
-   ``gain max(0, 1 - sigma^2 / e^2)``, ``e`` the line's RMS dB error over the axes and ``sigma`` the averaging's
-   own (:func:`~microvib.disturbance.cross_spectra.noise_rms_db`): only the error's excess over the noise is
-   corrected, so the drive does not take the estimates' noise in (a full step on noise would add it, play after
-   play).
+   ``T = H^+ M_b H``, ``S_d <- T S_d T^H``. ``M_b`` corrects at two scales, in the matrix logarithm:
+
+       log M_b = D_W log M_W D_W + D (log M - log M_W) D,    D_W = diag(b_W,a)^(1/2)
+
+   ``M_W`` the same solution for both matrices' moving means over the ``W`` lines of the play's bias test
+   (:mod:`~microvib.disturbance.spectral_bias`; each line weighted the same), ``b_W,a = gain max(0, 1 -
+   sigma_W^2 / e_W,a^2)`` per axis from the moving means' dB error ``e_W,a`` and their floor ``sigma_W``, and
+   ``D = diag(b_a)^(1/2)`` with ``b_a = gain max(0, 1 - (2 sigma)^2 / e_a^2)`` per line and axis from what
+   the band leaves, ``e_a`` the line's dB error less its band's and ``sigma`` a line's floor
+   (:func:`~microvib.disturbance.cross_spectra.noise_rms_db`, :data:`LINE_SHRINK`). Only the excess over the noise is corrected at
+   either scale, so the drive does not take the estimates' noise in (a full step on noise would add it, play
+   after play), and a bias smooth across frequency, which hides under a line's scatter, is corrected from the
+   band means, where it does not.
 5. **Stops** at full level when every line of every axis is within :attr:`RandomSettings.tolerance_db` and the
-   coherences within :attr:`RandomSettings.coherence_tolerance` of the target, after the full-level plays, or
-   on an abort.
+   coherences within :attr:`RandomSettings.coherence_tolerance` of the target; or at the statistical floor:
+   the largest axis's RMS dB error within :data:`FLOOR_STOP` of a line's floor and no axis with a bias across
+   frequency (:func:`~microvib.disturbance.spectral_bias.bias_test`); after the full-level plays; or on an
+   abort.
 """
 
 from __future__ import annotations
@@ -42,6 +52,7 @@ import numpy as np
 
 from ..disturbance.cross_spectra import (RunningWelch, SpectralComparison, chi2_band_db, compare_spectra,
                                          dof_for_band, dof_for_coherence, noise_rms_db)
+from ..disturbance.spectral_bias import bias_test, moving_floor_db, moving_mean
 from ..disturbance.spectral_target import CHANNELS, SpectralTarget, coherence_of
 from ..errors import LimitError, MicrovibError, RequestError
 from ..mechanics.modes import normal_modes
@@ -64,6 +75,13 @@ PLANNED_BELOW = 3.0
 #: A planned drive's rest-to-rest correction works in pieces of this many periods of the target's first line
 #: (its wrench lies below a quarter of that line): the platform does not drift over a long play.
 WASHOUT_LINES = 4.0
+#: What a line leaves of its band's correction is corrected on each axis by its excess over this many of a
+#: line's floor: on pure noise that adds 3 % of the noise's variance to the drive (1 sigma would add 33 %).
+LINE_SHRINK = 2.0
+#: An axis whose target's in-band power is not above this many times the measured noise's is not controlled.
+UNDER_NOISE = 1.0
+#: A controlled axis whose noise is more than this part of its target's in-band power is named before the test.
+NOISE_NOTE = 0.1
 #: Regularisation of the correction's matrices, relative to each line's largest ASD (axes with no target).
 REGULARISATION = 1e-9
 
@@ -150,10 +168,19 @@ class _Monitor:
     def __init__(self, control: "RandomControl", level_db: float, steady: tuple):
         self.c, s = control, control.settings
         factor = 10 ** (level_db / 10)
-        self.target = control.target_frame * factor                       # (lines, 6, 6) on the frame's lines
+        self.active = control.controlled.copy()
+        # what a play should measure: the target at its level and the measurement's noise (the excitation's
+        # unexplained part), on the target's lines; its peaks, the target's and the noise over the whole record
+        noise = control.noise_frame * self.active
+        self.target = control.target_frame * factor
+        self.target[:, np.arange(6), np.arange(6)] += noise * control.inside[:, None]
+        self.target[:, ~self.active, :] = 0.0                               # an uncontrolled axis is not judged
+        self.target[:, :, ~self.active] = 0.0
         self.rms = np.sqrt(np.real(np.einsum("fii->i", self.target)) * control.resolution)
-        self.active = self.rms > 0
-        self.peak_limit = s.peak_abort * s.crest * self.rms
+        self.expected_rms = np.sqrt(np.real(np.einsum("fii->i", control.target_frame * factor)) * control.resolution
+                                    + np.sum(noise, axis=0) * control.resolution)
+        self.noise_rms = np.sqrt(np.sum(noise, axis=0) * control.resolution)
+        self.peak_limit = s.peak_abort * s.crest * self.expected_rms
         self.steady = steady
         self.watch_lines = level_db >= s.line_aborts_from_db
         self.welch = RunningWelch(6, control.fs, resolution=control.resolution, window=s.window, overlap=s.overlap)
@@ -183,8 +210,11 @@ class _Monitor:
         if np.any(over):
             i = np.flatnonzero(self.active)[int(np.argmax(over))]
             k = int(np.argmax(np.abs(y[:, i])))
-            return (f"peak abort: {CHANNELS[i]} reached {abs(y[k, i]):.3g} at {t[k]:.3f} s, beyond {s.peak_abort:g} "
-                    f"x {s.crest:g} x its RMS ({self.peak_limit[i]:.3g})")
+            unit = "N" if i < 3 else "N m"
+            return (f"peak abort: {CHANNELS[i]} reached {abs(y[k, i]):.3g} {unit} at {t[k]:.3f} s, beyond its "
+                    f"threshold {self.peak_limit[i]:.3g} {unit} ({s.peak_abort:g} x {s.crest:g} x the RMS it should "
+                    f"measure, {self.expected_rms[i]:.3g} {unit}: the target's and the measurement's noise, "
+                    f"{self.noise_rms[i]:.3g} {unit})")
         inside = (t >= self.steady[0]) & (t <= self.steady[1])
         if np.count_nonzero(inside) < 8:
             return None
@@ -242,9 +272,15 @@ class RandomControl:
     plan_rig : VirtualRig, optional
         The rig a planned drive is planned on (the calibrated one where trusted); without it the drive is
         made from its spectral matrix.
+    noise_at : callable, optional
+        ``noise_at(f) -> (f, 6)``, the measurement's noise PSD [unit^2/Hz] (the loop's: read off the
+        excitation's quiet lines, :meth:`~microvib.loop.closed_loop.ClosedLoop.noise_at`); none when omitted.
+        A play is judged against the target plus this noise; an axis whose target lies under it in the band
+        is not controlled (:meth:`noise_report`).
     """
 
-    def __init__(self, loop, target: SpectralTarget, settings: RandomSettings, response_at, model, plan_rig=None):
+    def __init__(self, loop, target: SpectralTarget, settings: RandomSettings, response_at, model, plan_rig=None,
+                 noise_at=None):
         settings.check()
         self.loop, self.target, self.settings, self.model, self.plan_rig = loop, target, settings, model, plan_rig
         if settings.drive == "planned" and plan_rig is None:
@@ -267,6 +303,49 @@ class RandomControl:
         self.H = np.asarray(response_at(self.frame[self.inside]))
         self.Hp = np.linalg.pinv(self.H, rcond=1e-6)
         self.interrupt = None               # a Ctrl-C or signal caught in a play, raised once the play is kept
+        self.corrected_db = np.zeros(6)     # the band-scale noise the last correction left in the drive [dB RMS]
+        noise = np.zeros((self.frame.size, 6)) if noise_at is None else np.asarray(noise_at(self.frame), float)
+        if noise.shape != (self.frame.size, 6):
+            raise RequestError("noise_at", f"must give (lines, 6) noise densities, got {noise.shape}")
+        self.noise_frame = np.clip(np.nan_to_num(noise), 0.0, None)
+        band_target = np.real(np.einsum("fii->i", self.target_frame)) * self.resolution        # in-band power
+        self.band_noise = np.sum(self.noise_frame[self.inside], axis=0) * self.resolution
+        self.controlled = (band_target > 0) & (band_target > UNDER_NOISE * self.band_noise)
+        self.under_noise = (band_target > 0) & ~self.controlled
+        self._band_target = band_target
+
+    def noise_report(self) -> list[str]:
+        """What the measured noise does to the test, an axis a line, before any play: each axis whose target
+        lies under the noise in the band (not controlled) and the level it would need, and the noise's share of
+        what each controlled axis will measure."""
+        lines = []
+        for i in range(6):
+            unit = "N" if i < 3 else "N m"
+            t, n = self._band_target[i], self.band_noise[i]
+            if self.under_noise[i]:
+                need = 10 * np.log10(UNDER_NOISE * n / t) if t > 0 else np.inf
+                lines.append(f"{CHANNELS[i]}: its target, {np.sqrt(t):.3g} {unit} RMS in the band, lies under the "
+                             f"measurement's noise there ({np.sqrt(n):.3g} {unit} RMS, read off the excitation's quiet "
+                             f"lines); it would need {need:+.1f} dB or more to be controlled. The test goes "
+                             f"on with {CHANNELS[i]} uncontrolled: played as planned, not corrected, not judged, "
+                             "no aborts on it")
+            elif t > 0 and n > NOISE_NOTE * t:
+                lines.append(f"{CHANNELS[i]}: the measurement's noise is {100 * n / (t + n):.0f} % of what it will "
+                             f"measure in the band ({np.sqrt(n):.3g} of {np.sqrt(t + n):.3g} {unit} RMS); each "
+                             "play is judged against the target plus that noise")
+        return lines
+
+    def judged(self, level_db: float) -> SpectralTarget:
+        """What a play at ``level_db`` is judged against: the target at that level plus the measured noise on
+        the controlled axes; the uncontrolled axes' rows and columns zero (not judged)."""
+        S = self.target.cpsd * 10 ** (level_db / 10)
+        S = S.copy()
+        index = np.arange(6)
+        S[:, index, index] += self.noise_frame[self.inside] * self.controlled
+        off = ~self.controlled
+        S[:, off, :] = 0.0
+        S[:, :, off] = 0.0
+        return SpectralTarget(self.target.frequencies, S)
 
     def drive_matrix(self) -> np.ndarray:
         """The first drive's matrix at full level on the target's lines: the drive's (spectral) or the
@@ -283,6 +362,10 @@ class RandomControl:
         """Play the schedule into ``plays``; the reason the test stopped."""
         s = self.settings
         Sd = self.drive_matrix()
+        for line in self.noise_report():
+            self.loop.progress("  " + line)
+        if not np.any(self.controlled):
+            return "no axis's target lies above the measurement's noise in the band; nothing played"
         for k, (kind, level) in enumerate(self.schedule(), start=1):
             try:
                 play = self.play(Sd, level, index=k, kind=kind)
@@ -305,10 +388,17 @@ class RandomControl:
             if level == 0.0 and e["max_abs_db"] <= s.tolerance_db and e["max_coherence_error"] <= s.coherence_tolerance:
                 return f"every line within {s.tolerance_db:g} dB and every coherence within " \
                        f"{s.coherence_tolerance:g} after {k} plays"
-            if level == 0.0 and e["rms_db"] <= FLOOR_STOP * e["noise_rms_db"]:
+            if e["biased_axes"]:
+                self.loop.progress(f"  a bias smooth across frequency on {', '.join(e['biased_axes'])}: its band "
+                                   f"means ({e['bias_lines']} lines) {e['band_rms_db']:.3g} dB RMS against the "
+                                   f"averaging's {e['band_noise_db']:.3g} dB, about {e['bias_rms_db']:.3g} dB RMS "
+                                   "of bias; corrected")
+            if level == 0.0 and e["rms_db"] <= FLOOR_STOP * e["noise_rms_db"] and not e["biased_axes"]:
                 lines, coherence = self.averaging_needed(play.comparison)
                 return (f"at the statistical floor after {k} plays: {e['rms_db']:.3g} dB RMS, the averaging alone "
-                        f"{e['noise_rms_db']:.3g} dB ({e['dof']:.0f} dof); at 95 % every line within "
+                        f"{e['noise_rms_db']:.3g} dB ({e['dof']:.0f} dof), no bias across frequency beyond it (band "
+                        f"means {e['band_rms_db']:.3g} dB RMS, the averaging's {e['band_noise_db']:.3g} dB); at 95 % "
+                        f"every line within "
                         f"{s.tolerance_db:g} dB would need about {lines:.0f} dof (plays {lines / e['dof']:.1f} times as "
                         f"long), every coherence within {s.coherence_tolerance:g} about {coherence:.0f} dof "
                         f"({coherence / e['dof']:.1f} times)")
@@ -330,22 +420,34 @@ class RandomControl:
 
     def corrected(self, Sd, play: RandomPlay) -> np.ndarray:
         """The drive's matrix corrected from ``play`` (the module docstring, 4)."""
-        s = self.settings
+        s, comparison = self.settings, play.comparison
         factor = 10 ** (play.level_db / 10)
-        Sm = play.comparison.measured / factor
-        St = self.target.cpsd
-        scale = np.maximum(np.real(np.einsum("fii->f", St)), np.finfo(float).tiny)[:, None, None] * REGULARISATION
-        eye = np.eye(6)
-        P = hermitian_sqrt_sym(Sm + scale * eye)
-        Pi = np.linalg.inv(P)
-        M = Pi @ hermitian_sqrt_sym(P @ (St + scale * eye) @ P) @ Pi
-        e = np.nan_to_num(play.comparison.db_error)
-        err = np.sqrt(np.mean(e[:, play.comparison.active] ** 2, axis=1))
-        sigma = noise_rms_db(play.comparison.dof)
+        Sm = comparison.measured / factor
+        St = comparison.target / factor
+        off = ~self.controlled                      # the uncontrolled axes: as measured (no correction there)
+        St[:, off, :] = Sm[:, off, :]
+        St[:, :, off] = Sm[:, :, off]
+        weight = np.maximum(np.real(np.einsum("fii->f", St)), np.finfo(float).tiny)[:, None, None]
+        width = int(play.errors.get("bias_lines", 1))
+        Sm_band, count = moving_mean(Sm / weight, width)            # each line's matrices over its neighbours',
+        St_band, _ = moving_mean(St / weight, width)                # each line weighing the same
+        log_line = _log_riccati(Sm, St)
+        log_band = _log_riccati(Sm_band, St_band)
+        e = np.nan_to_num(comparison.db_error)
+        active = comparison.active
+        ratio = np.where(St.diagonal(axis1=1, axis2=2).real > 0, 10 ** (e / 10), 1.0)
+        e_band = 10 * np.log10(moving_mean(ratio, width)[0])                      # (m, 6) [dB]
+        sigma_band = moving_floor_db(comparison.dof, comparison.correlation, count)
+        sigma = noise_rms_db(comparison.dof)
         with np.errstate(divide="ignore", invalid="ignore"):
-            b = s.gain * np.clip(1.0 - sigma ** 2 / err ** 2, 0.0, 1.0)           # the excess over the noise
-        w, v = np.linalg.eigh(0.5 * (M + np.conj(np.swapaxes(M, 1, 2))))
-        Mb = (v * (np.clip(w, 1e-12, None) ** b[:, None])[:, None, :]) @ np.conj(np.swapaxes(v, 1, 2))
+            b_band = s.gain * np.clip(1.0 - sigma_band[:, None] ** 2 / e_band ** 2, 0.0, 1.0)
+            b_line = s.gain * np.clip(1.0 - (LINE_SHRINK * sigma) ** 2 / (e - e_band) ** 2, 0.0, 1.0)
+        b_band = np.where(active, np.nan_to_num(b_band), 0.0)
+        self.corrected_db = np.sqrt(np.mean((b_band * sigma_band[:, None]) ** 2, axis=0))
+        root = np.sqrt(b_band)
+        rest = np.sqrt(np.where(active, np.nan_to_num(b_line), 0.0))
+        C = root[:, :, None] * log_band * root[:, None, :] + rest[:, :, None] * (log_line - log_band) * rest[:, None, :]
+        Mb = _hermitian_exp(C)
         if self.planned:                    # the reference wrench's matrix, corrected where the wrench is
             return Mb @ Sd @ np.conj(np.swapaxes(Mb, 1, 2))
         T = self.Hp @ Mb @ self.H
@@ -379,15 +481,35 @@ class RandomControl:
         started = _time.perf_counter()
         comparison, errors = None, {}
         if monitor.welch.segments:
-            comparison = compare_spectra(self.target.scaled_db(level_db), monitor.welch.estimate())
+            comparison = compare_spectra(self.judged(level_db), monitor.welch.estimate())
             errors = comparison.summary()
+            errors.update(bias_test(comparison, corrected_db=self.corrected_db).summary())
             beyond = np.abs(np.nan_to_num(comparison.db_error)) > s.warning_db
             if np.any(beyond):
                 monitor.warnings.append(f"{int(np.count_nonzero(beyond))} lines beyond +-{s.warning_db:g} dB")
         errors["rig_clipped_samples"] = rig_clipped
+        errors["uncontrolled"] = [CHANNELS[i] for i in np.flatnonzero(self.under_noise)]
         seconds["comparison"] = _time.perf_counter() - started
         return RandomPlay(index, kind, level_db, time, played, measured, comparison, errors, drive.clipped,
                           monitor.warnings, aborted, seconds)
+
+
+def _log_riccati(Sm, St) -> np.ndarray:
+    """``log M`` (f, 6, 6) of the Hermitian positive ``M`` with ``M S_m M = S_t`` (the module docstring, 4), each
+    line's matrices regularised by :data:`REGULARISATION` of its largest ASD."""
+    scale = np.maximum(np.real(np.einsum("fii->f", St)), np.finfo(float).tiny)[:, None, None] * REGULARISATION
+    eye = np.eye(St.shape[-1])
+    P = hermitian_sqrt_sym(Sm + scale * eye)
+    Pi = np.linalg.inv(P)
+    M = Pi @ hermitian_sqrt_sym(P @ (St + scale * eye) @ P) @ Pi
+    w, v = np.linalg.eigh(0.5 * (M + np.conj(np.swapaxes(M, 1, 2))))
+    return (v * np.log(np.clip(w, 1e-12, None))[:, None, :]) @ np.conj(np.swapaxes(v, 1, 2))
+
+
+def _hermitian_exp(C) -> np.ndarray:
+    """``exp C`` of Hermitian ``C`` (f, n, n): Hermitian positive."""
+    w, v = np.linalg.eigh(0.5 * (C + np.conj(np.swapaxes(C, 1, 2))))
+    return (v * np.exp(w)[:, None, :]) @ np.conj(np.swapaxes(v, 1, 2))
 
 
 def hermitian_sqrt_sym(S) -> np.ndarray:

@@ -7,8 +7,13 @@ singular values below ``rcond`` of the largest dropped).
 
 **Time histories** (:func:`synthesize`). Frames of ``N = fs / df`` samples are drawn line by line as
 ``X(f) = N sqrt(df / 2) L(f) z(f)``, with ``L L^H = S_d`` (:func:`hermitian_sqrt`) and ``z`` six independent
-unit phasors of uniform random phase, so ``E[X X^H] = N^2 df S_d / 2``: the inverse DFT is a periodic frame of
-exactly the drive's spectral matrix. Consecutive frames overlap by half and are blended by the power-complementary
+circular complex Gaussian values of unit variance, so ``E[X X^H] = N^2 df S_d / 2``: the inverse DFT is a periodic
+frame of the drive's spectral matrix. Gaussian, not unit phasors of random phase: a frame of unit phasors has a
+periodogram that does not scatter, and a Welch estimate of such a drive's response scatters at 0.80 (independent
+axes) to 0.92 (mixed axes) times the chi-square law the statistical floor
+(:func:`~microvib.disturbance.cross_spectra.noise_rms_db`) assumes, so a systematic error of that size passed as
+the floor; with Gaussian lines the estimate scatters as the floor says (``tests/test_random_control.py``, by
+Monte Carlo). Consecutive frames overlap by half and are blended by the power-complementary
 window ``sin(pi (n + 1/2) / N)``, whose squares add to one at every sample: the record's variance is
 stationary, it has no seams, and it is as long as asked. The blend smooths the spectrum by the window's
 kernel, about two lines wide; the loop corrects what is left. The signal is Gaussian (a sum of many
@@ -35,6 +40,9 @@ from .envelope import limit_values, wrench_demand
 #: The default crest factor: peaks clipped at 3 sigma, as random controllers commonly do.
 DEFAULT_CREST = 3.0
 LIMIT_UNITS = {"force": "N", "stroke": "m", "current": "A", "voltage": "V"}
+#: A channel whose RMS is below this part of the largest channel's has no content: what it holds is rounding
+#: (a corrected matrix's zero rows come back at 1e-16 of the others).
+ROUNDING = 1e-9
 
 
 def hermitian_sqrt(S) -> np.ndarray:
@@ -101,12 +109,14 @@ def synthesize(drive_matrix, *, sample_rate: float, resolution: float, duration:
     frames = (n + hop) // hop + 1
     out = np.zeros((frames * hop + n_frame, c))
     for k in range(frames):
-        z = np.exp(2j * np.pi * rng.random((lines.size, c)))
+        z = (rng.standard_normal((lines.size, c)) + 1j * rng.standard_normal((lines.size, c))) / np.sqrt(2.0)
         X = scale * np.einsum("fij,fj->fi", L, z)
         out[k * hop:k * hop + n_frame] += window[:, None] * np.fft.irfft(X, n=n_frame, axis=0)
     drive = out[hop:hop + n]                                          # where two frames overlap from the start
     rms = np.sqrt(np.real(np.einsum("fii->i", S[1:-1])) * resolution)
-    drive[:, rms == 0] = 0.0                                          # a channel without content: its rounding
+    empty = rms <= ROUNDING * max(float(np.max(rms)), np.finfo(float).tiny)
+    drive[:, empty] = 0.0                                             # a channel without content: its rounding
+    rms = np.where(empty, 0.0, rms)
     limit = crest * rms
     clipped = np.count_nonzero(np.abs(drive) > limit, axis=0)
     drive = np.clip(drive, -limit, limit)
