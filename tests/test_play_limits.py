@@ -137,3 +137,19 @@ def test_a_random_target_beyond_the_rig_is_refused_before_any_play(tmp_path):
                                  "--play-duration", "4", *QUICK])
     assert r.exit_code == 4, r.output
     assert not list((tmp_path / "r").glob("excitation*"))
+
+
+def test_a_loop_whose_chain_filter_lies_above_nyquist_warns_that_its_records_alias():
+    from importlib import resources
+
+    from microvib.disturbance.targets import ToneTable
+    from microvib.files.rig_file import load_rig
+    from microvib.loop.closed_loop import ClosedLoop, LoopSettings
+    from microvib.machine.rig_player import RigPlayer
+    rig = load_rig(resources.files("microvib.data").joinpath("example_rig.toml")).rig
+    tones = ToneTable(np.array([50.0]), np.full((1, 6), 0.1), np.zeros((1, 6)))
+    told = []
+    quick = ClosedLoop(rig, RigPlayer(rig), tones, LoopSettings(sample_rate=1000.0, excitation_band=(2.0, 200.0)),
+                       progress=told.append)
+    assert len(quick.warnings) == 1 and "5000 Hz" in quick.warnings[0] and "500 Hz" in quick.warnings[0]
+    assert ClosedLoop(rig, RigPlayer(rig), tones, LoopSettings(sample_rate=20_000.0)).warnings == []

@@ -442,20 +442,20 @@ def test_random_control_in_the_engine_a_player_of_whole_records_watched_after_it
 
 
 def test_ctrl_c_during_a_play_ramps_the_drive_down_keeps_what_was_measured_and_is_raised(example_rig, monkeypatch):
-    from microvib.loop import random_control
+    from microvib.loop import random_monitor
     from microvib.loop.random_control import RandomSettings
     from microvib.machine.rig_player import RigPlayer
     kept = []
     s = RandomSettings(play_duration=4.0, levels_db=(-6.0,), full_level_plays=1, ramp=0.25, shutdown=0.1)
     control = _control(RigPlayer(example_rig), s)
     control.loop.observer = types.SimpleNamespace(played=kept.append, playing=lambda *a: None)
-    block = random_control._Monitor.block
+    block = random_monitor.Monitor.block
 
     def interrupted(self, t, y):
         if t[0] >= 2.0:
             raise KeyboardInterrupt
         return block(self, t, y)
-    monkeypatch.setattr(random_control._Monitor, "block", interrupted)
+    monkeypatch.setattr(random_monitor.Monitor, "block", interrupted)
     plays = []
     with pytest.raises(KeyboardInterrupt):
         control.run(plays)

@@ -243,11 +243,17 @@ def test_a_campaign_that_fails_partway_keeps_its_plays_and_goes_on_from_there(tm
 
 
 def test_sigterm_during_a_play_says_what_is_kept(tmp_path):
-    out = tmp_path / "c"
-    player = f"{sys.executable} -c 'import time; time.sleep(60)' {{drive}} {{measured}}"
+    """SIGTERM while the player plays the excitation (the player marks its start: on a loaded machine the
+    campaign may take long to get there, and a signal before it is another case)."""
+    out, started = tmp_path / "c", tmp_path / "playing"
+    player = (f"{sys.executable} -c 'import pathlib, time; pathlib.Path(\"{started}\").touch(); time.sleep(120)' "
+              "{drive} {measured}")
     proc = subprocess.Popen([sys.executable, "-c", "from microvib.cli import main; main()", "campaign", "--out",
                              str(out), "--player", player, *QUICK], stderr=subprocess.PIPE, text=True)
-    time.sleep(8)
+    deadline = time.monotonic() + 300
+    while not started.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert started.exists(), "the player never started"
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 143 and "interrupted (SIGTERM)" in err and "nothing was measured" in err, err

@@ -129,10 +129,13 @@ class CampaignFolder:
     def kept(self) -> str:
         """What measured plays the folder holds now, in words ("" when none)."""
         names = set(self.written) | (set((self.previous or {}).get("files", [])) if self.previous else set())
-        plays = sum(1 for n in names if n.startswith("measured_") and (self.path / n).is_file())
+        plays = sorted(int(n.split("_")[1].split(".")[0]) for n in names
+                       if n.startswith("measured_") and (self.path / n).is_file())
         name = f"excitation_measured{self.suffix}"
         excitation = name in names and (self.path / name).is_file()
-        parts = (["the excitation's measurement"] if excitation else []) + ([f"{plays} plays"] if plays else [])
+        told = ([] if not plays else [f"play {plays[0]}'s measurement"] if len(plays) == 1 else
+                [f"the measurements of plays {', '.join(map(str, plays[:-1]))} and {plays[-1]}"])
+        parts = (["the excitation's measurement"] if excitation else []) + told
         return " and ".join(parts)
 
     def fail(self, reason: str) -> None:
@@ -161,9 +164,13 @@ class CampaignFolder:
 class _Replaying:
     """A player that gives back a kept play's measurement where the folder has it for the same drive."""
 
-    def __init__(self, player, folder: CampaignFolder):
+    def __init__(self, player, folder: CampaignFolder, progress=None):
         self.player, self.folder, self.count = player, folder, 0
         self._replayed = False
+        self.progress = progress or (lambda message: None)
+
+    def _reused(self, names) -> None:
+        self.progress(f"  its measurement is the folder's from before ({names[1]}): not played again")
 
     @property
     def last_clipped(self) -> int:
@@ -187,13 +194,45 @@ class _Replaying:
             return self.player.stream(blocks)
         return stream
 
-    def play(self, time, drive):
+    @property
+    def open_stream(self):
+        """The streaming player's sessions (:class:`~microvib.files.stream_player.StreamCommandPlayer`), where it
+        streams: each is a play made anew (:meth:`kept` first gives back one the folder holds)."""
+        if not hasattr(self.player, "open_stream"):
+            raise AttributeError("open_stream")
+
+        def open_stream(**kwargs):
+            self.count += 1
+            self._replayed = False
+            return self.player.open_stream(**kwargs)
+        return open_stream
+
+    @property
+    def lead(self) -> int:
+        return int(getattr(self.player, "lead", 1))
+
+    def _names(self) -> tuple[str, str]:
         x = self.folder.suffix
-        names = ((f"excitation{x}", f"excitation_measured{x}") if self.count == 0
-                 else (f"drive_{self.count}{x}", f"measured_{self.count}{x}"))
+        return ((f"excitation{x}", f"excitation_measured{x}") if self.count == 0
+                else (f"drive_{self.count}{x}", f"measured_{self.count}{x}"))
+
+    def kept(self, time, drive):
+        """The measurement the folder keeps for this play's drive, or None (then it is played)."""
+        names = self._names()
+        measured = self.folder.replay(*names, time, drive)
+        if measured is not None:
+            self.count += 1
+            self._replayed = True
+            self._reused(names)
+        return measured
+
+    def play(self, time, drive):
+        names = self._names()
         self.count += 1
         kept = self.folder.replay(*names, time, drive)
         self._replayed = kept is not None
+        if kept is not None:
+            self._reused(names)
         return kept if kept is not None else self.player.play(time, drive)
 
 
@@ -293,8 +332,13 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
     folder.start(identity)
     files = _Files(folder, design, table)
     folder.columns = files.columns
-    loop = ClosedLoop(design_rig, _Replaying(player, folder), target, settings, priors=priors, progress=progress,
-                      observer=files, random=random, limits=limits)
+    if folder.previous is not None:
+        holds = folder.kept()
+        progress(f"taking up the unfinished campaign in {out}: it holds {holds or 'no measurement'}; each play "
+                 "whose drive is the one kept there gives its measurement back instead of being played again"
+                 + (" (a random test's plays are played again)" if spectral else ""))
+    loop = ClosedLoop(design_rig, _Replaying(player, folder, progress), target, settings, priors=priors,
+                      progress=progress, observer=files, random=random, limits=limits)
     progress(f"limits every play is checked against: {loop.limits.describe()}")
     try:
         result = loop.run()
@@ -335,6 +379,7 @@ def run_campaign(out_dir, design: LoadedModel, player, target, *, chain_table: d
         "calibration_trusted": result.trusted, "calibrations": result.calibrations,
         "indistinguishable_combinations": len(cal.indistinguishable),
         "plays": plays, "stopped": result.stopped, "refused": result.refused, "limits": loop.limits.describe(),
+        "warnings": loop.warnings,
         "best_play": best.index if best else None,
         "final_drive": f"drive_{best.index}{x}" if best else None,
         "final_measured": f"measured_{best.index}{x}" if best else None,

@@ -24,8 +24,17 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
              rig: Optional[Path] = typer.Option(None, "--rig", dir_okay=False,
                                                 help="Rig file to play on; the example rig when neither --rig nor "
                                                      "--player is given."),
-             player: Optional[str] = typer.Option(None, "--player", help="Your acquisition instead: a command with "
-                                                  "{drive} and {measured} in it (run without a shell)."),
+             player: Optional[str] = typer.Option(None, "--player", help="Your acquisition instead, a whole record "
+                                                  "at a time: a command with {drive} and {measured} in it (run "
+                                                  "without a shell). A play cannot be stopped part way and is "
+                                                  "judged only once it ends: for hardware, --player-stream."),
+             player_stream: Optional[str] = typer.Option(
+                 None, "--player-stream", help="Your acquisition, streamed: a command that reads drive blocks on "
+                 "stdin and writes measured blocks to stdout (the streaming protocol; `microvib rig serve` is "
+                 "its reference). Every play is watched block by block and ramped down on an abort, Ctrl-C, a "
+                 "signal or a stall."),
+             player_stall: float = typer.Option(10.0, "--player-stall", help="Seconds without a measured block "
+                                                "after which --player-stream's play is stopped as stalled [s]."),
              config: Optional[Path] = ConfigOption,
              target: Optional[Path] = TargetOption,
              measurement: Optional[Path] = typer.Option(
@@ -133,14 +142,16 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     from ..files.players import CommandPlayer
     from ..machine.rig_player import RigPlayer
 
-    if rig is not None and player is not None:
-        raise MicrovibError("give --rig or --player, not both")
-    if engine and player is not None:
-        raise MicrovibError("--engine plays a rig's machine in the engine: give --rig, not --player")
+    given = [name for name, v in (("--rig", rig), ("--player", player), ("--player-stream", player_stream))
+             if v is not None]
+    if len(given) > 1:
+        raise MicrovibError(f"give one of --rig, --player and --player-stream, not {' and '.join(given)}")
+    if engine and (player is not None or player_stream is not None):
+        raise MicrovibError(f"--engine plays a rig's machine in the engine: give --rig, not {given[0]}")
     if not (iterations >= 1):
         raise MicrovibError(f"--iterations must be at least 1, got {iterations}")
     for name, value in (("--tolerance", tolerance), ("--phase-tolerance", phase_tolerance),
-                        ("--player-timeout", player_timeout)):
+                        ("--player-timeout", player_timeout), ("--player-stall", player_stall)):
         if not (value > 0 and math.isfinite(value)):
             raise MicrovibError(f"{name} must be positive, got {value!r}")
     if data_format not in ("csv", "npy"):
@@ -180,8 +191,13 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     tgt = read_target(target, design.simulator.mount_point, resolution=resolution)   # before anything is announced
     from ..machine.limits import PlayLimits
     limits = PlayLimits()
-    if player is not None:
-        play = CommandPlayer(player, timeout=player_timeout)
+    if player is not None or player_stream is not None:
+        if player is not None:
+            play = CommandPlayer(player, timeout=player_timeout)
+        else:
+            from ..files import drive_columns
+            from ..files.stream_player import StreamCommandPlayer
+            play = StreamCommandPlayer(player_stream, stall=player_stall, columns=drive_columns(design.simulator))
         if not PlayLimits.declared_by(design.simulator, "the design"):
             typer.echo(f"warning: {design.source} declares no limit (legs.max_force, legs.max_stroke, "
                        "legs.max_rms_force, actuators.max_current, max_voltage, max_rms_current): every drive will be "

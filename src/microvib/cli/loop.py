@@ -7,7 +7,7 @@ from typing import Optional
 
 import typer
 
-from ..errors import MicrovibError
+from ..errors import MicrovibError, RequestError
 from .app import ConfigOption, _drive_inputs, _load_target, _write_sidecar, app, user_errors
 
 
@@ -55,7 +55,8 @@ def excite(out: Path = typer.Option(..., "--out", dir_okay=False,
             "target_sha256": None, "columns": ["time"] + list(drive_columns(model)),
             "peak": np.max(np.abs(drive), axis=0).tolist()}
     _write_sidecar(out, meta)
-    typer.echo(f"wrote {out}: {time.size} samples, band {band[0]:g}-{band[1]:g} Hz, {level:g} rms per leg")
+    unit = "V (amplifier command)" if model.actuators is not None else "N (leg force)"
+    typer.echo(f"wrote {out}: {time.size} samples, band {band[0]:g}-{band[1]:g} Hz, {level:g} {unit} RMS per leg")
 
 
 def _identified(drive: Path, measured: Path, model, resolution: float):
@@ -73,7 +74,9 @@ def _identified(drive: Path, measured: Path, model, resolution: float):
 def identify(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The excitation drive played."),
              measured: Path = typer.Option(..., "--measured", dir_okay=False, help="The wrench measured (time,Fx..Mz)."),
              out: Path = typer.Option(..., "--out", dir_okay=False, help="FRF file to write (.npz)."),
-             resolution: float = typer.Option(1.0, "--resolution", help="Frequency resolution [Hz]."),
+             resolution: float = typer.Option(5.0, "--resolution", help="Frequency resolution [Hz], as calibrate and "
+                                              "campaign take it: blocks of 1/resolution s, at least 8 of them "
+                                              "(half overlapped) in the excitation's steady part."),
              config: Optional[Path] = ConfigOption):
     """The 6x6 frequency response from drive to measured wrench (H1), with coherence and condition per line.
 
@@ -200,7 +203,8 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
         typer.echo(f"{len(result.indistinguishable)} combinations the data cannot tell apart (kept near the design); "
                    "the largest components of the five weakest:")
         for info, combo in result.indistinguishable[:5]:
-            typer.echo(f"  information {info:.2g}: " + " ".join(f"{c:+.2f} {n}" for n, c in combo))
+            told = f"{info:.2g}" if info > 1e-6 else "~0"            # (a negative one is rounding)
+            typer.echo(f"  information {told}: " + " ".join(f"{c:+.2f} {n}" for n, c in combo))
     if not result.credible and not accept:
         raise MicrovibError("the calibration is not credible (" + "; ".join(result.reasons) + "); nothing written. "
                             "Declare what the model lacks, widen --tolerances where the machine may be further "
@@ -232,6 +236,10 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
             gain: float = typer.Option(1.0, "--gain", help="B, the step's gain (0 < B <= 1.5)."),
             rcond: float = typer.Option(1e-3, "--rcond", help="Singular values of H below this fraction of the "
                                                               "largest are left out of its inverse."),
+            tolerance: float = typer.Option(0.1, "--tolerance", help="Say whether this play is within it [%]: each "
+                                            "tone's amplitude, or each channel's RMS for a series, as campaign."),
+            phase_tolerance: float = typer.Option(0.1, "--phase-tolerance",
+                                                  help="Each tone's phase error to be within [deg]."),
             band: Optional[tuple[float, float]] = typer.Option(None, "--band", metavar="LO HI", help="Lines corrected LO HI [Hz] "
                                                                "(time series); when omitted, where the target has "
                                                                "content (all but 1e-8 of its energy) and the "
@@ -245,9 +253,11 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     is taken from the best of those plays: where the latest is worse, half a
     step from the best play's drive, with a note. Tone targets (tone tables, constant-speed wheels) are corrected tone by
     tone; time series and wheel run-ups line by line of the record's Fourier
-    transform. Prints the error before the step (per tone and channel; or
-    each channel's RMS error and TRAC, with the error spectrum in the
-    sidecar) and records it in the new drive's sidecar; without the earlier
+    transform. Prints this play's error before the step (tones: the largest
+    amplitude, phase and vector error over tones and channels; series: each
+    channel's RMS error and TRAC, with the error spectrum in the sidecar),
+    says when it is within --tolerance and --phase-tolerance (no further
+    play needed), and records it in the new drive's sidecar; without the earlier
     plays' files, refuses a step whose error grew since the last one (the
     loop diverges, or stalls at the noise floor: within four times the
     measurement's noise), notes a step that gained less than a tenth, and
@@ -273,6 +283,9 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
 
     check_gain(gain)
     check_rcond(rcond)
+    for name, value in (("tolerance", tolerance), ("phase_tolerance", phase_tolerance)):
+        if not (np.isfinite(value) and value > 0):
+            raise RequestError(name, f"must be positive, got {value!r}")
     check_outputs(_drive_inputs(drive, config) | {"--measured": measured, "--frf": frf_file, "--target": target},
                   {"--out": out, "the sidecar of --out": sidecar(out)})
     loaded = load_model(config)
@@ -293,7 +306,8 @@ def iterate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="The
     previous_meta = drive_meta.get("iteration") or {}
     history = _earlier_plays(drive, model)
     step = iterate_drive(tgt, time, d, y, ramp=ramp, rig=model_rig(loaded), frf=frf_data, band=band, gain=gain,
-                         rcond=rcond, previous_error=previous_meta.get("max_error_pct_before"), history=history)
+                         rcond=rcond, previous_error=previous_meta.get("max_error_pct_before"), history=history,
+                         tolerance=(tolerance, phase_tolerance))
     record, report = step.record, step.report
     if history:
         typer.echo(f"learnt the response from {len(history) + 1} plays (this one and the {len(history)} before it "

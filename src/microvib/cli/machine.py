@@ -1,10 +1,11 @@
-"""``plate``, ``rig run`` and ``rig draw``: a force plate's channels, the virtual rig, and machines drawn as built."""
+"""``plate``, ``rig run``, ``rig serve`` and ``rig draw``: a force plate's channels, the virtual rig (a file at a time or streamed), and machines drawn as built."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 from ..errors import MicrovibError, RequestError
@@ -183,3 +184,56 @@ def rig_draw(tolerances: Path = typer.Option(..., "--tolerances", dir_okay=False
         out.unlink()
         raise
     typer.echo(f"wrote {out}: a machine drawn with seed {seed}")
+
+
+def _fault(text: Optional[str]) -> Optional[tuple[float, float]]:
+    """``FACTOR@SECONDS`` -> (factor, seconds), checked."""
+    if text is None:
+        return None
+    try:
+        factor, at = (float(v) for v in text.split("@"))
+    except ValueError:
+        raise RequestError("gain-step", f"must be FACTOR@SECONDS (for example 3@2.0), got {text!r}") from None
+    if not (np.isfinite(factor) and factor > 0 and np.isfinite(at) and at >= 0):
+        raise RequestError("gain-step", f"needs a positive factor and a time >= 0 s, got {text!r}")
+    return factor, at
+
+
+@rig_app.command("serve", short_help="The virtual rig as a streaming player (--player-stream's reference).")
+@user_errors
+def rig_serve(rig_file: Path = typer.Option(..., "--rig", dir_okay=False, help="Rig file, as for rig run."),
+              gain_step: Optional[str] = typer.Option(None, "--gain-step",
+                                                      help="Rehearse a fault: the amplifiers' gain steps by "
+                                                           "FACTOR at SECONDS into the play (FACTOR@SECONDS, "
+                                                           "e.g. 3@2.0)."),
+              stall_after: Optional[float] = typer.Option(None, "--stall-after",
+                                                          help="Rehearse a hung driver: from SECONDS into the "
+                                                               "play, read and answer nothing."),
+              fault_in: Optional[str] = typer.Option(None, "--fault-in",
+                                                     help="The faults only in the play whose label starts with "
+                                                          "this (the loop's: 'the excitation', 'play 2 (step)', "
+                                                          "...); in every play when omitted.")):
+    """Play one streamed play on the virtual rig: the other end of the streaming protocol, over stdin and stdout.
+
+    Reads the protocol's header and drive blocks on standard input, plays each
+    block on the rig as it comes and writes its measured wrench to standard
+    output (the protocol: docs/guide/streaming.md). This is what a user's
+    acquisition program does with hardware; the loop watches each block and
+    ramps the drive down on an abort, Ctrl-C, a signal or a stall.
+
+    Example:
+
+    \b
+      microvib campaign --target T --player-stream "microvib rig serve --rig src/microvib/data/example_rig.toml" --out c
+    """
+    import sys
+
+    from ..files.rig_file import load_rig
+    from ..files.rig_server import serve
+
+    if stall_after is not None and not (np.isfinite(stall_after) and stall_after >= 0):
+        raise RequestError("stall-after", f"must be a time >= 0 s, got {stall_after!r}")
+    rig = load_rig(rig_file).rig
+    played = serve(rig, sys.stdin.buffer, sys.stdout.buffer, gain_step=_fault(gain_step), stall_after=stall_after,
+                   fault_in=fault_in)
+    typer.echo(f"served {played} samples on the rig {rig_file}", err=True)

@@ -1,5 +1,9 @@
 """Players at the edge: acquisition software that plays a drive file and records a measurement file.
 
+This whole-record player hands the program a whole drive and gets a whole measurement back: a play cannot be
+stopped part way, and is judged only after it ends. For hardware that should be watched and stopped
+mid-play, the streaming player (:mod:`.stream_player`, ``--player-stream``) sends a block at a time.
+
 :class:`CommandPlayer` implements :class:`microvib.machine.rig.Player` by running the
 user's own command, an argument list with ``{drive}`` and ``{measured}`` in
 it (never a shell): microvib writes the drive there, the command plays it
@@ -44,6 +48,20 @@ def _argv(command) -> list[str]:
     return [str(a) for a in command]
 
 
+def resolve_program(program: str) -> str:
+    """The program a player command runs, found on the path or as a file; a clear error where it is not there,
+    is a folder, or is not executable (before any play)."""
+    found = shutil.which(program)
+    if found is None:
+        where = Path(program)
+        if where.is_dir():
+            raise MicrovibError(f"the player command {program!r} is a folder, not a program")
+        if where.exists() and not os.access(where, os.X_OK):
+            raise MicrovibError(f"the player command {program!r} is not executable (chmod +x?)")
+        raise MicrovibError(f"the player command {program!r} was not found")
+    return found
+
+
 class CommandPlayer:
     """Play drives through an external command (``argv`` with ``{drive}`` and ``{measured}`` placeholders).
 
@@ -69,15 +87,7 @@ class CommandPlayer:
             raise MicrovibError(f"the player's file format must be .csv or .npy, got {suffix!r}")
         if not (isinstance(timeout, (int, float)) and np.isfinite(timeout) and timeout > 0):
             raise MicrovibError(f"the player's timeout must be a positive number of seconds, got {timeout!r}")
-        program = self.argv[0]
-        found = shutil.which(program)
-        if found is None:
-            where = Path(program)
-            if where.is_dir():
-                raise MicrovibError(f"the player command {program!r} is a folder, not a program")
-            if where.exists() and not os.access(where, os.X_OK):
-                raise MicrovibError(f"the player command {program!r} is not executable (chmod +x?)")
-            raise MicrovibError(f"the player command {program!r} was not found")
+        resolve_program(self.argv[0])
         self.suffix, self.timeout = suffix, float(timeout)
         self.plays = 0
 

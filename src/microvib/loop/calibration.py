@@ -105,6 +105,10 @@ HOLD_MARGIN = 1.02
 #: over 16 400 degrees of freedom): a thousandth of the change that moves a parameter by its standard deviation.
 FTOL = 1e-7
 XTOL = 1e-5
+#: A parameter a fit leaves on its bound starts the fit again at this part of the bound, and the fit starts
+#: again RESTARTS times from its own start perturbed by RESTART_SPREAD prior spreads (:func:`calibrate`).
+RELEASE = 0.5
+RESTARTS, RESTART_SPREAD, RESTART_SEED = 2, 1e-2, 2026
 
 
 def _selected_lines(design_rig, frf, band, excited):
@@ -344,6 +348,29 @@ def _calibrate(design_rig, frf=None, *, sample_rate: float, band: tuple[float, f
         chi_again, chi_now = chi_square(shape, again.x), chi_square(shape, solution.x)
         if chi_again < 0.9 * chi_now or (chi_again <= 1.1 * chi_now and bound_count(again.x) < bound_count(solution.x)):
             solution = again           # a clearly better fit, or as good a fit off the bounds
+    # a fit that ends on a bound may have stopped there, not found its optimum there: trust-region steps shrink
+    # at a bound until the step test (XTOL) ends the fit, and where they shrink depends on the path, down to
+    # the last bit. Each bound parameter is released to RELEASE of the bound and the fit made again; the better
+    # of the two is kept, and a bound only where the released fit comes back to it or does worse.
+    # Where a fit leans on a bound, the data may hold two minima as good as each other (a centre of mass
+    # traded for cross talk, say), and which one a path finds depends on its last bits. So the fit is made
+    # again from the bound parameters released to RELEASE of their bound and from RESTARTS of its own starts
+    # perturbed by RESTART_SPREAD prior spreads (seeded), and of the fits within a chi-square of 1 of the best the one
+    # with the fewest parameters on a bound, then the least far from the design, is kept: a rule that a
+    # rounding cannot flip while the minima differ by more than that.
+    if bound_count(solution.x):
+        released = solution.x.copy()
+        held = shape.prior & ((released <= shape.lower + 1e-3) | (released >= shape.upper - 1e-3))
+        released[held] *= RELEASE
+        rng = np.random.default_rng(RESTART_SEED)
+        candidates = [solution, fit(shape, released, max_iterations)]
+        candidates += [fit(shape, starts[0] + RESTART_SPREAD * rng.standard_normal(solution.x.size), max_iterations)
+                       for _ in range(RESTARTS)]
+        dof = max(degrees(True) - solution.x.size, 1)
+        totals = [chi_square(shape, c.x) * dof for c in candidates]
+        near = [k for k, total in enumerate(totals) if total <= min(totals) + 1.0]
+        solution = candidates[min(near, key=lambda k: (bound_count(candidates[k].x),
+                                                       float(np.sum(candidates[k].x[shape.prior] ** 2))))]
     if f.size:
         structure = residual_structure(f, H, shape.rig(solution.x).response(f, sample_rate), weight)
         findings += [m for m in structure["messages"] if not (findings and "resonance" in m)]

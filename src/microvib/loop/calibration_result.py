@@ -104,11 +104,12 @@ class Calibration:
 
     def verdict(self) -> str:
         """One paragraph: the fit's chi-square, its path, what it found, and whether it can be trusted."""
+        told_holds = any(f.startswith("the holds fit alike") for f in self.findings)    # they name the chi-squares
         text = [f"reduced chi-square {self.reduced_chi_square:.3g} (credible up to {MAX_REDUCED_CHI_SQUARE:g}); "
-                f"drive path: {self.path.describe()}"
+                f"drive path: {self.path_text()}"
                 + (" (chosen by short fits to the response: " + ", ".join(
                     f"{h}: chi-square {c:.4g}" for h, c in self.hold_chi_square.items()) + ")"
-                   if len(self.hold_chi_square) > 1 else "")]
+                   if len(self.hold_chi_square) > 1 and not told_holds else "")]
         if self.reduced_chi_square < LOW_REDUCED_CHI_SQUARE:
             text.append(f"the reduced chi-square is far below 1: the stated noise is larger than what the fit leaves, "
                         f"so the uncertainties are about {1 / np.sqrt(self.reduced_chi_square):.2g} times too wide")
@@ -119,6 +120,21 @@ class Calibration:
         text.append("the calibration is credible" if self.credible else
                     "the calibration is NOT credible: " + "; ".join(self.reasons))
         return "\n".join(text)
+
+    def path_text(self) -> str:
+        """The fitted drive path in words, its delay with its uncertainty, in the unit that fits the uncertainty
+        (a delay within two of its uncertainties of zero is said to be none)."""
+        what = "a zero-order hold" if self.path.hold == "zoh" else "no hold"
+        k = next((i for i, p in enumerate(self.parameters) if p.name == "drive.delay"), None)
+        if k is None or not np.isfinite(self.uncertainty[k]) or self.uncertainty[k] <= 0:
+            return self.path.describe()
+        delay, sd = float(self.fitted[k]), float(self.uncertainty[k])
+        size = max(abs(delay), sd)
+        unit, scale = next((u, c) for u, c in (("s", 1.0), ("ms", 1e-3), ("us", 1e-6), ("ns", 1e-9), ("ps", 1e-12))
+                           if size >= 0.1 * c or u == "ps")
+        digits = max(0, 1 - int(np.floor(np.log10(sd / scale))))
+        told = f"{delay / scale:+.{digits}f} +- {sd / scale:.{digits}f} {unit}"
+        return f"{what}, delay {told}" + (" (none, within its uncertainty)" if abs(delay) <= 2 * sd else "")
 
     def measurement_table(self, declared: dict) -> dict:
         """The declared ``[measurement]`` table with the fitted sensitivities and resonances in it (a calibrated

@@ -62,7 +62,10 @@ from .calibration import MODE_MARGIN, Calibration, calibrate
 from .identification import FrequencyResponse, estimate_frf, random_excitation
 from .iteration import ramped_tones, series_noise_floor_pct, stop_reason
 from .records import low_band_record, tone_phasors
-from .results import Excitation, LoopResult, LoopSettings, Observer, Play, interactive_progress, score
+from .results import (Excitation, LoopResult, LoopSettings, Observer, Play, PlayAborted, counted,
+                      interactive_progress, score)
+from .play_watch import measure, measurement_noise
+from .step_response import step_response, step_uncertainty
 from .play_checks import design_would_be_better, refuse_beyond_machine
 from .play_learner import PlayLearner
 from .random_control import RandomControl, RandomSettings
@@ -120,6 +123,14 @@ class ClosedLoop:
             if top >= 0.5 * settings.sample_rate:
                 raise MicrovibError(f"a tone at {top:g} Hz is at or above the Nyquist frequency of "
                                     f"{settings.sample_rate:g} Hz")
+        self.warnings = []                  # what the loop's console said that its results should keep
+        aa = getattr(design_rig, "anti_alias_hz", None)
+        if aa is not None and aa >= 0.5 * settings.sample_rate:
+            self.warnings.append(
+                f"the records alias: the measuring chain's anti-alias filter ({aa:g} Hz, as declared) lies at or "
+                f"above the Nyquist frequency of the sample rate {settings.sample_rate:g} Hz "
+                f"({0.5 * settings.sample_rate:g} Hz), so what the wrench holds between them folds into the band, "
+                f"as on hardware, and the calibration fits the folding; play at more than {2 * aa:g} Hz to avoid it")
         self.design_rig = design_rig
         self.player = player
         self.target = target
@@ -131,6 +142,7 @@ class ClosedLoop:
         self.highest_mode = float(np.max(normal_modes(design_rig.machine).frequencies_hz))
         self.limits = ((limits or PlayLimits()) | PlayLimits.declared_by(design_rig.machine, "the design")
                        | (getattr(player, "declared_limits", None) or PlayLimits()))
+        self.noise_density = None           # the measurement's noise [unit/sqrt(Hz)] (6,), once the excitation shows it
 
     def check_play(self, time, drive, what: str) -> dict:
         """Refuse (:class:`~microvib.planning.limits.PlayLimitError`) a drive that would pass a declared limit:
@@ -177,25 +189,25 @@ class ClosedLoop:
         y = self._measure(t, u, "the excitation")
         self.clipped_note()
         excitation = Excitation(t, u, y)
+        self.noise_density = measurement_noise(excitation)
         self.observer.excitation(excitation)
         return excitation
 
     def _measure(self, time, drive, what: str) -> np.ndarray:
-        """The player's measurement of a drive, checked: (n, 6), finite."""
-        measured = np.asarray(self.player.play(time, drive), dtype=float)
-        if measured.shape != (np.size(time), 6):
-            raise MicrovibError(f"the player returned {measured.shape} for {what}, not ({np.size(time)}, 6)")
-        if not np.all(np.isfinite(measured)):
-            raise MicrovibError(f"the player's measurement of {what} is not finite everywhere")
+        """The player's measurement of a whole drive, checked (n, 6), finite; streamed where the player streams,
+        an interrupt in it raised after its ramp down."""
+        _, _, measured, aborted, interrupt = measure(self, time, drive, what)
+        if interrupt is not None:
+            raise interrupt
+        if aborted is not None:
+            raise MicrovibError(f"{what}: {aborted}")
         return measured
 
     def noise_at(self, excitation: Excitation):
-        """The measurement's noise as the excitation shows it: each channel's density read off the lines where
-        its drive has nothing (:func:`~microvib.loop.records.quiet_noise_density`), taken white across the band,
-        as ``f -> (f, 6)`` PSDs [unit^2/Hz]; None where the excitation has too few quiet lines to say."""
-        from .records import quiet_noise_density
-        density = quiet_noise_density(excitation.time, excitation.drive, excitation.measured)
-        if not np.all(np.isfinite(density)):
+        """The measurement's noise as the excitation shows it (:func:`.play_watch.measurement_noise`), taken
+        white across the band, as ``f -> (f, 6)`` PSDs [unit^2/Hz]; None where it cannot say."""
+        density = measurement_noise(excitation)
+        if density is None:
             return None
         return lambda f: np.broadcast_to(density ** 2, (np.size(f), 6)).copy()
 
@@ -251,8 +263,17 @@ class ClosedLoop:
         self.check_play(time, drive, f"play {index} ({kind})")
         self.observer.playing(index, kind, time, drive)
         self.progress(f"play {index} ({kind})")
-        measured = self._measure(time, drive, f"play {index}")
+        reference = self.target.wrench(time) if self.tones else ramped_over(self.target, time, s.ramp)
+        time, drive, measured, aborted, interrupt = measure(self, time, drive, f"play {index} ({kind})", reference)
         clipped = self.clipped_note()
+        if aborted is not None:                     # kept as far as it played, then told, then raised
+            play = Play(index, kind, time, drive, measured, None, {"aborted": aborted, "clipped_samples": clipped},
+                        float("inf"), float("inf"), note=note, aborted=aborted)
+            self.observer.played(play)
+            self.progress(f"  aborted: {aborted}")
+            if interrupt is not None:
+                raise interrupt
+            raise PlayAborted(play)
         if self.tones:
             comparison = compare_tones(self.target, time, measured, ramp=s.ramp)
             errors = _tone_errors(comparison)
@@ -263,7 +284,6 @@ class ClosedLoop:
                     f" deg, vector {errors['max_vector_error_pct']:.3g} % (largest over tones and channels; "
                     f"noise {sigma:.2g} % on the weakest tone)")
         else:
-            reference = ramped_over(self.target, time, s.ramp)
             band = self.series_band(reference)
             comparison = compare_series(time, reference, measured, band=band, ramp=s.ramp)
             errors = _series_errors(comparison)
@@ -297,62 +317,13 @@ class ClosedLoop:
     # --- the step ----------------------------------------------------------------------------------
 
     def uncertainty_at(self, frequencies, calibration: Calibration | None, frf: FrequencyResponse | None):
-        """The relative uncertainty of the step's response at ``frequencies`` (f,).
-
-        With a calibration: its posterior spread and, where the identified response has the line, how far the
-        model is from it beyond three of its standard errors. Without one (the step then uses the identified
-        response): three of the identified response's relative standard errors inside its band, 1 (half the
-        gain) outside it, where only the design answers, and at least 1 (the response's own size) below
-        MODE_MARGIN times the highest suspension mode, where the response's blocks smear the modes.
-        """
-        f = np.atleast_1d(np.asarray(frequencies, dtype=float))
-        fs = self.settings.sample_rate
-        lines = np.all(np.isfinite(frf.H), axis=(1, 2)) & (frf.frequency_hz > 0) if frf is not None else None
-        if calibration is None:
-            e = np.ones(f.size)
-            if frf is not None and np.count_nonzero(lines) > 2:
-                fl = frf.frequency_hz[lines]
-                norm = np.linalg.norm(frf.H[lines], ord=2, axis=(1, 2))
-                noise = np.linalg.norm(np.nan_to_num(frf.standard_error[lines]), ord=2, axis=(1, 2))
-                inside = (f >= fl[0]) & (f <= fl[-1])
-                e[inside] = np.interp(f[inside], fl, 3 * noise / norm)
-            # near the suspension modes the identified response's blocks smear them: uncertain by its own size
-            # there, until the plays teach it (:mod:`.learnt_response`)
-            low = f < MODE_MARGIN * self.highest_mode
-            e[low] = np.maximum(e[low], 1.0)
-            return e
-        e = calibration.response_spread(f, fs)
-        if frf is not None and np.count_nonzero(lines) > 2:
-            fl = frf.frequency_hz[lines]
-            H = calibration.rig.response(fl, fs)
-            norm = np.linalg.norm(H, ord=2, axis=(1, 2))
-            gap = np.linalg.norm(frf.H[lines] - H, ord=2, axis=(1, 2))
-            noise = np.linalg.norm(np.nan_to_num(frf.standard_error[lines]), ord=2, axis=(1, 2))
-            excess = np.maximum(gap - 3 * noise, 0.0) / norm
-            inside = (f >= fl[0]) & (f <= fl[-1])
-            e[inside] = np.maximum(e[inside], np.interp(f[inside], fl, excess))
-        return e
+        """The relative uncertainty of the step's response at ``frequencies`` (f,)
+        (:func:`.step_response.step_uncertainty`)."""
+        return step_uncertainty(self, frequencies, calibration, frf)
 
     def step_response(self, calibration: Calibration | None, trusted: bool, frf):
-        """``response_at(f) -> (f, 6, 6)`` for the step: the calibrated model's, or where it is not trusted
-        the identified response inside its band and the design's outside."""
-        fs = self.settings.sample_rate
-        if trusted and calibration is not None:
-            return lambda f: calibration.rig.response(f, fs)
-        lines = np.all(np.isfinite(frf.H), axis=(1, 2)) & (frf.frequency_hz > 0)
-        fl, Hl = frf.frequency_hz[lines], frf.H[lines]
-
-        def response_at(f):
-            f = np.atleast_1d(np.asarray(f, dtype=float))
-            out = self.design_rig.response(f, fs)
-            inside = (f >= fl[0]) & (f <= fl[-1])
-            if np.any(inside) and fl.size > 1:
-                flat = Hl.reshape(fl.size, -1)
-                interp = np.stack([np.interp(f[inside], fl, flat[:, j].real)
-                                   + 1j * np.interp(f[inside], fl, flat[:, j].imag) for j in range(36)], axis=1)
-                out[inside] = interp.reshape(-1, 6, 6)
-            return out
-        return response_at
+        """``response_at(f) -> (f, 6, 6)`` for the step (:func:`.step_response.step_response`)."""
+        return step_response(self, calibration, trusted, frf)
 
     # --- the whole loop ------------------------------------------------------------------------------
 
@@ -360,6 +331,8 @@ class ClosedLoop:
         """Excite, identify, calibrate, plan, play and iterate until a stop (the module docstring)."""
         s = self.settings
         spectral = isinstance(self.target, SpectralTarget)
+        for warning in self.warnings:
+            self.progress(f"warning: {warning}")
         self.refuse_beyond_machine()                # before any play: a target the machine cannot make
         excitation = self.excite()
         frf = self.identify(excitation)
@@ -437,18 +410,22 @@ class ClosedLoop:
             except LimitError as exc:
                 result.stopped = f"the next drive would exceed a limit ({exc}); stopped before playing it"
                 return
+            except PlayAborted as exc:
+                plays.append(exc.play)
+                result.stopped = f"play {k} ({exc.play.kind}) aborted: {exc.play.aborted}"
+                return
             plays.append(play)
             learner.add(play)                       # every play teaches the response at the target's lines
             if self.done(play):
-                result.stopped = f"the tolerance is met after {k} plays"
+                result.stopped = f"the tolerance is met after {counted(k, 'play')}"
                 return
             if not self.tones and play.error <= SERIES_FLOOR_STOP * play.noise_floor_pct:
-                result.stopped = (f"the error is the measurement's noise after {k} plays: {play.error:.4g} %, the "
+                result.stopped = (f"the error is the measurement's noise after {counted(k, 'play')}: {play.error:.4g} %, the "
                                   f"noise alone {play.noise_floor_pct:.2g} % (RMS in the band); a correction "
                                   "would only add the noise to the drive")
                 return
             if k == s.iterations:
-                result.stopped = f"{k} plays done without meeting the tolerance"
+                result.stopped = f"{counted(k, 'play')} done without meeting the tolerance"
                 return
             if base is not None and score(play) >= score(base):
                 memory.grew(base, play)

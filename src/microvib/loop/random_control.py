@@ -12,7 +12,7 @@ calibration, as a MIMO random controller runs a test:
    correcting the drive for the next; then up to :attr:`RandomSettings.full_level_plays` at full level.
 3. **Each play** is a fresh Gaussian record (:func:`~microvib.planning.random_drive.synthesize`), ramped in and
    out, played in blocks of half a frame where the player streams (the virtual rig does), watched block by
-   block (:class:`_Monitor`): a channel's peak beyond :attr:`RandomSettings.peak_abort` times its expected
+   block (:class:`~microvib.loop.random_monitor.Monitor`): a channel's peak beyond :attr:`RandomSettings.peak_abort` times its expected
    peak, or a block's in-band RMS beyond :attr:`RandomSettings.abort_db`, or (at levels from
    :attr:`RandomSettings.line_aborts_from_db` up: the lower ones equalise) a line of the running Welch
    estimate beyond the abort band by more than the averaging allows, aborts the play: the drive ramps down over
@@ -50,7 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..disturbance.cross_spectra import (RunningWelch, SpectralComparison, chi2_band_db, compare_spectra,
+from ..disturbance.cross_spectra import (SpectralComparison, compare_spectra,
                                          dof_for_band, dof_for_coherence, noise_rms_db)
 from ..disturbance.spectral_bias import bias_test, moving_floor_db, moving_mean
 from ..disturbance.spectral_target import CHANNELS, SpectralTarget, coherence_of
@@ -58,12 +58,10 @@ from ..errors import LimitError, MicrovibError, RequestError
 from ..mechanics.modes import normal_modes
 from ..machine.limits import PlayLimitError
 from ..planning.random_drive import check_random_limits, drive_cpsd, frame_lines, synthesize
+from .random_monitor import Monitor
+from .results import counted
+from .streaming import play_watched
 
-#: A line of the running estimate aborts only beyond the abort band by more than the averaging allows at this
-#: probability over all its lines and axes (pure noise aborts a play this rarely).
-LINE_ABORT_FALSE_RATE = 1e-3
-#: The running estimate's degrees of freedom before its lines are watched.
-LINE_ABORT_DOF = 16.0
 #: A full-level play whose largest channel's RMS dB error is within this factor of the averaging's own is at
 #: the statistical floor: the loop stops (more plays would only add the estimates' noise to the drive).
 FLOOR_STOP = 1.25
@@ -160,100 +158,6 @@ class RandomPlay:
     def error(self) -> float:
         """The largest channel's RMS dB error (inf when the play was aborted before an estimate)."""
         return float(self.errors.get("rms_db", np.inf)) if self.errors else float("inf")
-
-
-class _Monitor:
-    """Watches a play block by block: peaks, each block's in-band RMS, the running estimate's lines."""
-
-    def __init__(self, control: "RandomControl", level_db: float, steady: tuple):
-        self.c, s = control, control.settings
-        factor = 10 ** (level_db / 10)
-        self.active = control.controlled.copy()
-        # what a play should measure: the target at its level and the measurement's noise (the excitation's
-        # unexplained part), on the target's lines; its peaks, the target's and the noise over the whole record
-        noise = control.noise_frame * self.active
-        self.target = control.target_frame * factor
-        self.target[:, np.arange(6), np.arange(6)] += noise * control.inside[:, None]
-        self.target[:, ~self.active, :] = 0.0                               # an uncontrolled axis is not judged
-        self.target[:, :, ~self.active] = 0.0
-        self.rms = np.sqrt(np.real(np.einsum("fii->i", self.target)) * control.resolution)
-        self.expected_rms = np.sqrt(np.real(np.einsum("fii->i", control.target_frame * factor)) * control.resolution
-                                    + np.sum(noise, axis=0) * control.resolution)
-        self.noise_rms = np.sqrt(np.sum(noise, axis=0) * control.resolution)
-        self.peak_limit = s.peak_abort * s.crest * self.expected_rms
-        self.steady = steady
-        self.watch_lines = level_db >= s.line_aborts_from_db
-        self.welch = RunningWelch(6, control.fs, resolution=control.resolution, window=s.window, overlap=s.overlap)
-        self.warnings = []
-        self.seconds = 0.0
-        # a block's in-band power scatters as chi-square with 2 B T degrees of freedom, B the target's effective
-        # bandwidth (sum S)^2 / sum S^2 df: a sparse target's blocks scatter far more than a broad one's
-        asd = np.real(np.einsum("fii->fi", self.target))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bandwidth = np.nan_to_num(asd.sum(axis=0) ** 2 / (asd ** 2).sum(axis=0)) * control.resolution
-        blocks = max(1, int(s.play_duration * control.resolution * 2))
-        self.block_dof = np.maximum(2 * bandwidth * 0.5 / control.resolution, 2.0)
-        self.block_band = np.array([chi2_band_db(v, 1 - LINE_ABORT_FALSE_RATE / blocks) for v in self.block_dof])
-        lines = int(np.count_nonzero(control.inside)) * int(np.count_nonzero(self.active))
-        self.per_line = 1 - LINE_ABORT_FALSE_RATE / max(lines, 1)
-
-    def block(self, t, y) -> str | None:
-        started = _time.perf_counter()
-        try:
-            return self._block(t, y)
-        finally:
-            self.seconds += _time.perf_counter() - started
-
-    def _block(self, t, y) -> str | None:
-        s, c = self.c.settings, self.c
-        over = np.abs(y[:, self.active]).max(axis=0) > self.peak_limit[self.active]
-        if np.any(over):
-            i = np.flatnonzero(self.active)[int(np.argmax(over))]
-            k = int(np.argmax(np.abs(y[:, i])))
-            unit = "N" if i < 3 else "N m"
-            return (f"peak abort: {CHANNELS[i]} reached {abs(y[k, i]):.3g} {unit} at {t[k]:.3f} s, beyond its "
-                    f"threshold {self.peak_limit[i]:.3g} {unit} ({s.peak_abort:g} x {s.crest:g} x the RMS it should "
-                    f"measure, {self.expected_rms[i]:.3g} {unit}: the target's and the measurement's noise, "
-                    f"{self.noise_rms[i]:.3g} {unit})")
-        inside = (t >= self.steady[0]) & (t <= self.steady[1])
-        if np.count_nonzero(inside) < 8:
-            return None
-        part = y[inside]
-        self.welch.add(part)
-        spectrum = np.fft.rfft(part - part.mean(axis=0), axis=0)
-        f = np.fft.rfftfreq(part.shape[0], 1 / c.fs)
-        band = (f >= c.band[0]) & (f <= c.band[1])
-        power = 2 * np.sum(np.abs(spectrum[band]) ** 2, axis=0) / part.shape[0] ** 2
-        with np.errstate(divide="ignore"):
-            level = 10 * np.log10(np.maximum(power, 1e-300) / np.where(self.active, self.rms ** 2, 1.0))
-        beyond = np.maximum(level - self.block_band[:, 1], self.block_band[:, 0] - level)    # past the scatter
-        worst = int(np.argmax(np.where(self.active, beyond, -np.inf)))
-        if beyond[worst] > s.abort_db:
-            return (f"RMS abort: {CHANNELS[worst]}'s in-band RMS over the block at {t[0]:.2f}-{t[-1]:.2f} s is "
-                    f"{level[worst]:+.1f} dB from its target (abort at +-{s.abort_db:g} dB beyond a block's own "
-                    f"scatter, {self.block_band[worst, 0]:+.1f}/{self.block_band[worst, 1]:+.1f} dB)")
-        if beyond[worst] > s.warning_db:
-            self.warnings.append(f"{CHANNELS[worst]}'s in-band RMS {level[worst]:+.1f} dB at {t[0]:.2f} s")
-        if self.watch_lines and self.welch.segments and self.welch.estimate().dof >= LINE_ABORT_DOF:
-            return self._lines()
-        return None
-
-    def _lines(self) -> str | None:
-        estimate = self.welch.estimate()
-        low, high = chi2_band_db(estimate.dof, 2 * self.per_line - 1)
-        m = np.real(np.einsum("fii->fi", estimate.cpsd[self.c.inside]))
-        t = np.real(np.einsum("fii->fi", self.target[self.c.inside]))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            e = np.where(t > 0, 10 * np.log10(np.maximum(m, 1e-300) / np.where(t > 0, t, 1)), 0.0)
-        s = self.c.settings
-        beyond = (e > s.abort_db + high) | (e < -s.abort_db + low)
-        if np.any(beyond):
-            k, i = np.argwhere(beyond)[0]
-            f = self.c.frame[self.c.inside][k]
-            return (f"line abort: {CHANNELS[i]} at {f:g} Hz is {e[k, i]:+.1f} dB from its target in the running "
-                    f"estimate ({estimate.dof:.0f} dof; abort at +-{s.abort_db:g} dB beyond the averaging's "
-                    f"{low:+.1f}/{high:+.1f} dB)")
-        return None
 
 
 class RandomControl:
@@ -387,7 +291,7 @@ class RandomControl:
                                f"{e['max_coherence_error']:.3f} (the averaging alone {e['noise_rms_db']:.3g} dB RMS)")
             if level == 0.0 and e["max_abs_db"] <= s.tolerance_db and e["max_coherence_error"] <= s.coherence_tolerance:
                 return f"every line within {s.tolerance_db:g} dB and every coherence within " \
-                       f"{s.coherence_tolerance:g} after {k} plays"
+                       f"{s.coherence_tolerance:g} after {counted(k, 'play')}"
             if e["biased_axes"]:
                 self.loop.progress(f"  a bias smooth across frequency on {', '.join(e['biased_axes'])}: its band "
                                    f"means ({e['bias_lines']} lines) {e['band_rms_db']:.3g} dB RMS against the "
@@ -395,7 +299,7 @@ class RandomControl:
                                    "of bias; corrected")
             if level == 0.0 and e["rms_db"] <= FLOOR_STOP * e["noise_rms_db"] and not e["biased_axes"]:
                 lines, coherence = self.averaging_needed(play.comparison)
-                return (f"at the statistical floor after {k} plays: {e['rms_db']:.3g} dB RMS, the averaging alone "
+                return (f"at the statistical floor after {counted(k, 'play')}: {e['rms_db']:.3g} dB RMS, the averaging alone "
                         f"{e['noise_rms_db']:.3g} dB ({e['dof']:.0f} dof), no bias across frequency beyond it (band "
                         f"means {e['band_rms_db']:.3g} dB RMS, the averaging's {e['band_noise_db']:.3g} dB); at 95 % "
                         f"every line within "
@@ -405,7 +309,7 @@ class RandomControl:
             started = _time.perf_counter()
             Sd = self.corrected(Sd, play)
             play.seconds["correction"] = _time.perf_counter() - started
-        return f"{len(self.schedule())} plays done"
+        return f"{counted(len(self.schedule()), 'play')} done"
 
     def averaging_needed(self, comparison: SpectralComparison) -> tuple[float, float]:
         """The degrees of freedom at which, from averaging alone, every line would be within the tolerance and
@@ -471,10 +375,11 @@ class RandomControl:
         self.loop.observer.playing(index, kind, drive.time, drive.drive)
         self.loop.progress(f"play {index} ({kind}): {s.play_duration:g} s, {int(np.sum(drive.clipped))} samples "
                            f"clipped at {s.crest:g} sigma")
-        monitor = _Monitor(self, level_db, (drive.time[0] + s.ramp, drive.time[-1] - s.ramp))
+        monitor = Monitor(self, level_db, (drive.time[0] + s.ramp, drive.time[-1] - s.ramp))
         seconds = {"synthesis": _time.perf_counter() - started}
-        time, played, measured, aborted, self.interrupt = _play_watched(
-            self.loop.player, drive.time, drive.drive, monitor, block=self.frame.size - 1, shutdown=s.shutdown)
+        time, played, measured, aborted, self.interrupt = play_watched(
+            self.loop.player, drive.time, drive.drive, monitor.block, block=self.frame.size - 1,
+            shutdown=s.shutdown, sample_rate=self.fs, label=f"play {index} ({kind})")
         seconds["play_and_watch"] = _time.perf_counter() - started - seconds["synthesis"]
         seconds["watch"] = monitor.seconds
         rig_clipped = self.loop.clipped_note()
@@ -516,77 +421,3 @@ def hermitian_sqrt_sym(S) -> np.ndarray:
     """The Hermitian square root ``V sqrt(Lambda) V^H`` of Hermitian positive semi-definite ``S`` (..., n, n)."""
     w, v = np.linalg.eigh(0.5 * (S + np.conj(np.swapaxes(S, -1, -2))))
     return (v * np.sqrt(np.clip(w, 0.0, None))[..., None, :]) @ np.conj(np.swapaxes(v, -1, -2))
-
-
-class _Feed:
-    """The drive's blocks as the player asks for them; after an abort the next block ramps down, then none."""
-
-    def __init__(self, time, drive, block: int, shutdown: float, sample_rate: float):
-        self.time, self.drive, self.block, self.ramp = time, drive, block, int(round(shutdown * sample_rate))
-        self.stop, self.given = False, 0
-
-    def __iter__(self):
-        n = self.time.size
-        while self.given < n:
-            a = self.given
-            if self.stop:
-                b = min(n, a + max(self.ramp, 1))
-                fall = np.cos(0.5 * np.pi * np.arange(1, b - a + 1) / (b - a)) ** 2
-                self.given = b
-                self.drive = self.drive[:b].copy()
-                self.drive[a:b] *= fall[:, None]
-                yield self.time[a:b], self.drive[a:b]
-                return
-            b = min(n, a + self.block)
-            self.given = b
-            yield self.time[a:b], self.drive[a:b]
-
-
-def _play_watched(player, time, drive, monitor: _Monitor, *, block: int, shutdown: float):
-    """Play ``drive`` watched by ``monitor``: streamed in blocks where the player streams (``stream(blocks)``
-    yielding each block's measurement), else whole and watched after. Returns what was played and measured,
-    and why it was aborted (None when it was not)."""
-    feed = _Feed(time, drive, block, shutdown, monitor.c.fs)
-    pieces, aborted, at, interrupt = [], None, 0, None
-    if hasattr(player, "stream"):
-        stream = player.stream(iter(feed))
-
-        def measure():
-            nonlocal at, aborted
-            for y in stream:
-                y = np.asarray(y, dtype=float)
-                if y.ndim != 2 or y.shape[1] != 6 or y.shape[0] > time.size - at or not np.all(np.isfinite(y)):
-                    raise MicrovibError(f"the player's measurement of a block is {y.shape} or not finite, not "
-                                        "(samples, 6)")
-                pieces.append(y)
-                t = time[at:at + y.shape[0]]
-                at += y.shape[0]
-                if aborted is None:
-                    aborted = monitor.block(t, y)
-                    feed.stop = aborted is not None
-        try:
-            measure()
-        except (MicrovibError, LimitError, RuntimeError, ValueError) as exc:
-            aborted = f"the player failed: {exc}"
-        except BaseException as exc:            # Ctrl-C, a signal: ramp down where the stream still runs
-            if not isinstance(exc, KeyboardInterrupt) and not hasattr(exc, "signum"):
-                raise
-            interrupt, feed.stop = exc, True
-            aborted = "interrupted; the drive ramped down"
-            try:
-                measure()
-            except Exception:                   # the stream was stopped by the interrupt itself
-                aborted = "interrupted while the player computed; its stream ended there"
-        measured = np.concatenate(pieces) if pieces else np.zeros((0, 6))
-        n = measured.shape[0]
-        return time[:n], feed.drive[:n], measured, aborted, interrupt
-    measured = np.asarray(player.play(time, drive), dtype=float)
-    if measured.shape != (time.size, 6) or not np.all(np.isfinite(measured)):
-        raise MicrovibError(f"the player returned {measured.shape} (or values not finite), not ({time.size}, 6)")
-    for a in range(0, time.size, block):
-        aborted = monitor.block(time[a:a + block], measured[a:a + block])
-        if aborted:
-            n = min(time.size, a + 2 * block)
-            return time[:n], drive[:n], measured[:n], aborted + " (found after the play: this player plays whole " \
-                                                                "records)", None
-    return time, drive, measured, None, None

@@ -111,11 +111,25 @@ class Play:
     noise_floor_pct: float
     reference: np.ndarray | None = None     #: a series' reference (n, 6)
     note: str = ""
+    aborted: str | None = None      #: why a streamed play was stopped part way (then ``comparison`` is None)
 
     @property
     def noise_floor(self) -> float:
         """The error the noise alone would give, in the unit of :attr:`error` [%]."""
         return self.noise_floor_pct
+
+
+def counted(n: int, noun: str) -> str:
+    """``1 play``, ``2 plays``: a count with its noun."""
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
+class PlayAborted(Exception):
+    """A streamed play stopped part way (:mod:`.play_watch`); ``play`` is what it played and measured."""
+
+    def __init__(self, play: Play):
+        super().__init__(play.aborted)
+        self.play = play
 
 
 @dataclass

@@ -141,7 +141,8 @@ class Iteration:
 
 
 def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=None, band=None, gain: float = 1.0,
-                  rcond: float = 1e-3, previous_error: float | None = None, history=()) -> Iteration:
+                  rcond: float = 1e-3, previous_error: float | None = None, history=(),
+                  tolerance: tuple[float, float] = (0.1, 0.1)) -> Iteration:
     """The corrected drive of a played drive, stepped as :class:`~.closed_loop.ClosedLoop` steps.
 
     Every play given, ``history`` (earlier ``(time, drive, measured)`` of the same target and length, oldest
@@ -151,7 +152,9 @@ def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=N
     a time series or a run-up by the exact plan of its error on ``rig`` (:func:`planned_correction`: the
     suspension modes' transients as the model has them), asked for what the learnt response says the machine
     needs, with ``rig``'s response as the prior, uncertain where an ``frf`` disagrees with it. Where the latest play is
-    worse than the best, half that step is taken from the best play's drive, and the note says so.
+    worse than the best, half that step is taken from the best play's drive, and the note says so. The report
+    says the latest play's amplitude, phase and vector errors (tones) or RMS errors (series), and whether they
+    are within ``tolerance`` ([%], [deg]; the phase for tones only), as the campaign judges a play.
 
     Raises
     ------
@@ -212,11 +215,21 @@ def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=N
         t_b, d_b, _ = plays[best]
         new = d_b + ramped_tones(f, factor[:, None] * delta, t_b, ramp)
         sv = np.linalg.svd(learnt.mean, compute_uv=False)
+        y_last = seen[-1][3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            amplitude = np.where(np.abs(r) > 0, 100 * np.abs(np.abs(y_last) - np.abs(r)) / np.abs(r), np.nan)
+            phase = np.where(np.abs(r) > 0, np.abs(np.degrees(np.angle(y_last * np.conj(r)))), np.nan)
+        amplitude_max, phase_max = float(np.nanmax(amplitude)), float(np.nanmax(phase))
+        met = amplitude_max <= tolerance[0] and phase_max <= tolerance[1]
         record = {"max_error_pct_before": error, "noise_floor_pct": floor,
+                  "max_amplitude_error_pct_before": amplitude_max, "max_phase_error_deg_before": phase_max,
+                  "tolerance_met": bool(met),
                   "error_pct_before": np.where(np.isfinite(error_pct), error_pct, -1).tolist(),
                   "dropped_singular_values": int(np.count_nonzero(sv < rcond * sv[:, :1]))}
-        report = f"error before the step: {error:.4g} % (largest over tones and channels; the noise is " \
-                 f"{floor:.2g} % on the weakest tone)"
+        report = (f"error before the step: amplitude {amplitude_max:.3g} %, phase {phase_max:.3g} deg, vector "
+                  f"{error:.3g} % (largest over tones and channels; the noise is {floor:.2g} % on the weakest tone)"
+                  + (f"; within the tolerance ({tolerance[0]:g} %, {tolerance[1]:g} deg) as campaign judges it: no "
+                     "further play is needed" if met else ""))
         errors = [v[0] for v in seen]
     else:
         reference = ramped_over(target, time, ramp)
@@ -265,9 +278,13 @@ def iterate_drive(target, time, drive, measured, *, ramp: float, rig=None, frf=N
                   "band_hz": [float(band[0]), float(band[1])],
                   "dropped_singular_values": int(np.count_nonzero(sv < rcond * sv[:, :1])),
                   "error_spectrum": {"frequency_hz": f[keep].tolist(), "amplitude": spectrum[keep].tolist()}}
+        met = error <= tolerance[0]
+        record["tolerance_met"] = bool(met)
         report = ("error before the step: RMS " + ", ".join(f"{c} {e:.3g} %" for c, e in zip(CHANNELS,
                                                                                            comparison.rms_error_pct))
-                  + "; TRAC " + ", ".join(f"{t:.6f}" for t in comparison.trac))
+                  + "; TRAC " + ", ".join(f"{t:.6f}" for t in comparison.trac)
+                  + (f"; within the tolerance ({tolerance[0]:g} % RMS) as campaign judges it: no further play is "
+                     "needed" if met else ""))
     record["learnt_from_plays"] = len(plays)
     record["stepped_from_play"] = best + 1
     reason = stop_reason(error, previous_error, floor)

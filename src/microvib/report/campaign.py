@@ -34,6 +34,8 @@ def campaign_report(summary: dict, result, design_rig, fs: float, model, orders=
         return _random_report(summary, result, design_rig, fs, model, img)
     tones = summary["target_kind"] == "tones"
     key = "max_difference_pct" if tones else "rms_error_pct"
+    aborted = [p for p in plays if p.get("aborted")]
+    plays = [p for p in plays if not p.get("aborted")]       # an aborted play has no errors: listed apart
     f = frf.frequency_hz
     excited = summary["settings"]["excitation_band"]
     lines = ((f >= max(1.0, excited[0])) & (f <= excited[1]) & np.all(np.isfinite(frf.H), axis=(1, 2))
@@ -52,12 +54,12 @@ def campaign_report(summary: dict, result, design_rig, fs: float, model, orders=
             band=cal.band_hz if cal.lines else None, units="N/V, N m/V" if command else "N/N, N m/N"),
             "measured response against the design and the calibrated model")]
     if tones:
-        rows = [[i + 1, p["kind"], p["max_difference_pct"], p["max_phase_error_deg"], p["max_vector_error_pct"],
+        rows = [[p["index"], p["kind"], p["max_difference_pct"], p["max_phase_error_deg"], p["max_vector_error_pct"],
                  p["max_leakage_pct"], p["noise_floor_pct"]] for i, p in enumerate(plays)]
         convergence = _table(["play", "kind", "amplitude error [%]", "phase error [deg]", "vector error [%]",
                               "leakage [%]", "noise [%]"], rows)
     else:
-        rows = [[i + 1, p["kind"], p["rms_error_pct"], p["trac_min"]] + p["rms_error_pct_per_channel"]
+        rows = [[p["index"], p["kind"], p["rms_error_pct"], p["trac_min"]] + p["rms_error_pct_per_channel"]
                 + [p["noise_floor_pct"]] for i, p in enumerate(plays)]
         convergence = _table(["play", "kind", "largest RMS error [%]", "smallest TRAC", "Fx", "Fy", "Fz", "Mx", "My",
                               "Mz", "noise [%]"], rows, fmt="{:.6g}")
@@ -76,7 +78,7 @@ def campaign_report(summary: dict, result, design_rig, fs: float, model, orders=
                      zip(cal.parameters, cal.fitted, cal.uncertainty)], fmt="{:.5g}")
     limit = model.max_force
     peaks = _table(["play"] + [f"leg {i + 1} peak" for i in range(6)] + ["limit"],
-                   [[i + 1] + p["peak_drive"] + [limit if limit is not None else "none"] for i, p in enumerate(plays)])
+                   [[p["index"]] + p["peak_drive"] + [limit if limit is not None else "none"] for i, p in enumerate(plays)])
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>microvib campaign</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto}} table{{border-collapse:collapse;margin:1em 0}}
 td,th{{border:1px solid #bbb;padding:2px 6px;text-align:right}} img{{max-width:100%}}</style></head><body>
@@ -84,7 +86,7 @@ td,th{{border:1px solid #bbb;padding:2px 6px;text-align:right}} img{{max-width:1
 <p>Design: {html.escape(summary['design'])}. {html.escape(str(summary['stopped']))}. Best drive:
 {html.escape(str(summary['final_drive']))} (measured: {html.escape(str(summary['final_measured']))}).
 </p>
-<h2>Convergence</h2>{figures[0]}{convergence}
+<h2>Convergence</h2>{figures[0]}{convergence}{_aborted_list(aborted)}
 {final_section}
 <h2>Identified response, design and calibrated model</h2>
 <p>Misfit over {cal.lines} lines ({cal.band_hz[0]:g}-{cal.band_hz[1]:g} Hz) and {cal.record_samples} samples of
@@ -151,3 +153,12 @@ td,th{{border:1px solid #bbb;padding:2px 6px;text-align:right}} img{{max-width:1
 {_calibration_section(summary, result, design_rig, fs, model, img)}
 </body></html>
 """
+
+
+def _aborted_list(aborted) -> str:
+    """The plays stopped part way, each with why (they have no errors to plot)."""
+    if not aborted:
+        return ""
+    items = "".join(f"<li>play {p['index']} ({html.escape(p['kind'])}): {html.escape(str(p['aborted']))}</li>"
+                    for p in aborted)
+    return f"<p>Aborted part way (kept in the folder, not in the table):</p><ul>{items}</ul>"
