@@ -40,7 +40,13 @@ def test_a_fitted_wheel_reproduced_by_a_campaign_at_a_held_out_speed(tmp_path):
                      "--tolerance", "0.3", "--phase-tolerance", "0.3"])
     assert camp.exit_code in (0, 3), camp.output
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["final_errors"]["max_difference_pct"] < 1.0            # the simulator plays the fitted wheel
+    # the simulator plays the fitted wheel: every tone within 1 %, or within three sigmas of the measurement's
+    # noise on the worst-measured tone where that is larger (the fit now finds the wheel's weak axial harmonics,
+    # 1-2 mN, whose 12 s measurement on the drawn rig is noisy to 2.4 % one sigma)
+    best = next(p for p in summary["plays"] if p["drive"] == Path(summary["final_drive"]).name)
+    assert summary["final_errors"]["max_difference_pct"] < max(1.0, 3 * best["noise_floor_pct"])
+    strong = [t for t in summary["final_errors"]["tones"] if t["target"] > 5e-3 and t["difference_pct"] is not None]
+    assert len(strong) >= 8 and max(abs(t["difference_pct"]) for t in strong) < 1.0
     record = next((tmp_path / "held").glob("*.csv"))
     check = run(app, ["wheel", "check", str(record), "--wheel", str(wheel), "--centre", "0,0,0.05", "--measured",
                       str(out / summary["final_measured"])])

@@ -41,9 +41,14 @@ BASELINE_KNOTS = 8
 TONE_SNR = 4.0
 #: Gains tried for each mode on each channel before the local search: a share below one puts a notch above the
 #: mode (``1 - (1 - g) r^2 = 0``), which a local search cannot move across the band to where it belongs.
-GAIN_GRID = (0.03, 0.1, 0.2, 0.4, 0.7, 1.0, 1.5, 3.0)
-#: The largest share a mode is given on a channel (a physical share is at most one).
-MAX_GAIN = 20.0
+GAIN_GRID = (0.03, 0.1, 0.2, 0.4, 0.7, 1.0)
+#: The largest share a mode is given on a channel: a passive mount carries at most the whole of the source
+#: through a mode (the rigid rotor's own transmissibility is a share of one, :mod:`.wheel_rotor`; a stiff path
+#: beside the mount makes it less). Left free above one (it was 20, with 1.5 and 3 in the grid), a narrow
+#: ladder's fit stopped in a worse minimum: the demonstration wheel from 14 records at 900-3000 rpm gave its
+#: radial mode a share of 1.76 (reduced chi-square 1.65), its 5.88 harmonic 38 % low; bounded, a share of
+#: 0.999 and that harmonic 1.8 % low, at a smaller chi-square (1.605).
+MAX_GAIN = 1.0
 #: A fitted mode must change the fit by this much chi-square (its gains this many standard errors) to be kept.
 MIN_MODE_SIGMAS = 4.0
 #: Points across a band whose mean the model's PSD is compared with.
