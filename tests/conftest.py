@@ -4,6 +4,9 @@ import sys
 import numpy as np
 import pytest
 
+# SDynPy (the interchange tests' other reader) imports Qt; the tests have no screen.
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
 if os.environ.get("MICROVIB_HIDE_ENGINE") == "1":
     # The suite as a user without the optional extra sees it (``pip install ".[test]"``): importing the
     # engine fails, engine tests skip with their reason, everything else must pass. .ci/run runs this too.

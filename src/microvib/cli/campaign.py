@@ -35,6 +35,10 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
                  "signal or a stall."),
              player_stall: float = typer.Option(10.0, "--player-stall", help="Seconds without a measured block "
                                                 "after which --player-stream's play is stopped as stalled [s]."),
+             player_format: str = typer.Option("csv", "--player-format", metavar="[csv|npy|uff|netcdf]",
+                                               help="The files --player's command reads and writes: CSV, .npy, "
+                                                    "UFF 58 or the Rattlesnake netCDF layout (a measurement's "
+                                                    "channels matched by direction and unit)."),
              config: Optional[Path] = ConfigOption,
              target: Optional[Path] = TargetOption,
              measurement: Optional[Path] = typer.Option(
@@ -193,7 +197,10 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     limits = PlayLimits()
     if player is not None or player_stream is not None:
         if player is not None:
-            play = CommandPlayer(player, timeout=player_timeout)
+            formats = {"csv": ".csv", "npy": ".npy", "uff": ".uff", "netcdf": ".nc"}
+            if player_format not in formats:
+                raise RequestError("player_format", f"must be csv, npy, uff or netcdf, got {player_format!r}")
+            play = CommandPlayer(player, timeout=player_timeout, suffix=formats[player_format])
         else:
             from ..files import drive_columns
             from ..files.stream_player import StreamCommandPlayer

@@ -120,6 +120,11 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
                   help="The machine's tolerances ([tolerances], as for rig draw): each parameter's prior spread; "
                        "the example's when omitted."),
               resolution: float = typer.Option(5.0, "--resolution", help="Frequency resolution of the FRF [Hz]."),
+              frf_file: Optional[Path] = typer.Option(None, "--frf", dir_okay=False,
+                                                      help="Fit this identified response instead of identifying "
+                                                           "one from --drive and --measured (FRF.npz, or another "
+                                                           "system's UFF 58 with each element's standard error); "
+                                                           "the record's low band is fitted too."),
               band: Optional[tuple[float, float]] = typer.Option(None, "--band", metavar="LO HI", help="Lines fitted LO HI [Hz]; "
                                                                  "when omitted, every line above three times the "
                                                                  "design's highest suspension mode and inside the "
@@ -156,8 +161,9 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     from ..mechanics.modes import normal_modes
     from ..loop.records import low_band_record
 
-    check_outputs({"--drive": drive, "--measured": measured, "--config": config, "--measurement": measurement,
-                   "--tolerances": tolerances}, {"--out": out, "the sidecar of --out": sidecar(out)})
+    check_outputs({"--drive": drive, "--measured": measured, "--frf": frf_file, "--config": config,
+                   "--measurement": measurement, "--tolerances": tolerances},
+                  {"--out": out, "the sidecar of --out": sidecar(out)})
     loaded = load_model(config)
     table = loaded.values.get("measurement")
     if table is None and measurement is not None:
@@ -165,6 +171,14 @@ def calibrate(drive: Path = typer.Option(..., "--drive", dir_okay=False, help="T
     design_rig = model_rig(loaded, table or {})
     priors = {} if tolerances is None else read_tolerances(tolerances)[0]     # the rest: calibration's defaults
     time, frf = _identified(drive, measured, loaded.simulator, resolution)
+    if frf_file is not None:
+        from ..files import read_frf
+        frf = read_frf(frf_file)
+        if "standard_error" not in frf:
+            raise MicrovibError(f"--frf {frf_file}: holds no standard error of H, which the fit weighs each line "
+                                "by (microvib's FRF.npz and its UFF 58 export do; for another system's, give them "
+                                "as UFF 58 function type 0 records with ID line 2 'standard error')")
+        frf.setdefault("coherence", np.ones(frf["H"].shape[:2]))
     fs = 1.0 / (time[1] - time[0])
     from ..loop.calibration import MODE_MARGIN
     from ..files import read_played

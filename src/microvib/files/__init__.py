@@ -9,7 +9,10 @@
 * :mod:`.output`: atomic writes; outputs that would overwrite an input (or its sidecar) are refused;
 * :mod:`.provenance`: the JSON sidecars and the drive -> wrench -> comparison chain;
 * :mod:`.drive`: a plan written with its provenance, limits checked on what is written;
-* :mod:`.players`: your acquisition command as a player.
+* :mod:`.players`: your acquisition command as a player; :mod:`.stream_protocol`, :mod:`.stream_player`,
+  :mod:`.rig_server`: a player that streams, block by block, and the virtual rig behind one;
+* :mod:`.channels`, :mod:`.uff`, :mod:`.rattlesnake_nc`, :mod:`.export`: the field's exchange formats (UFF 58
+  and Rattlesnake's netCDF4 layout), written and read wherever a record is read.
 """
 
 from .drive import PLANNERS, write_planned_drive

@@ -25,9 +25,13 @@ FRF_KEYS = {
 
 
 def read_frf(path) -> dict:
-    """The arrays of an FRF file, checked (the module docstring)."""
+    """The arrays of an FRF file, checked (the module docstring); a UFF 58 file (``.uff``, ``.unv``) of another
+    system's frequency responses is read by :func:`~.uff.read_frf_uff` and checked the same way."""
     source = str(path)
     p = Path(path)
+    if p.suffix.lower() in (".uff", ".unv"):
+        from .uff import read_frf_uff
+        return _checked(source, read_frf_uff(p))
     if not p.is_file():
         raise InputFileError(source, "FRF file not found" if not p.exists() else "not a file")
     if not zipfile.is_zipfile(p):
@@ -42,6 +46,12 @@ def read_frf(path) -> dict:
         raise InputFileError(source, f"holds arrays that are not numbers ({exc})") from None
     except (OSError, zipfile.BadZipFile, EOFError) as exc:
         raise InputFileError(source, f"not a readable FRF archive ({exc})") from None
+    return _checked(source, arrays)
+
+
+def _checked(source: str, arrays: dict) -> dict:
+    """The FRF arrays checked: every key's kind and shape, the lines, ``H`` finite somewhere and of a
+    simulator's size."""
     for key, (required, ndim, kind) in FRF_KEYS.items():
         if key not in arrays:
             if required:

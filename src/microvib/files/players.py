@@ -71,7 +71,8 @@ class CommandPlayer:
         The command; a string is split as a POSIX shell would split it
         (``shlex``), but no shell runs it.
     suffix : str
-        File format of the drive and of the measurement the command writes: ".csv" or ".npy".
+        File format of the drive and of the measurement the command writes: ".csv", ".npy", ".uff" (UFF 58) or
+        ".nc" (the Rattlesnake netCDF layout).
     timeout : float
         Seconds one play may take before the command (and every process it started) is stopped. [s]
     """
@@ -83,8 +84,9 @@ class CommandPlayer:
         for placeholder in PLACEHOLDERS:
             if not any(placeholder in a for a in self.argv):
                 raise MicrovibError(f"the player command must contain {placeholder}: {' '.join(self.argv)}")
-        if suffix not in (".csv", ".npy"):
-            raise MicrovibError(f"the player's file format must be .csv or .npy, got {suffix!r}")
+        if suffix not in (".csv", ".npy", ".uff", ".nc"):
+            raise MicrovibError(f"the player's file format must be .csv, .npy, .uff (UFF 58) or .nc (the "
+                                f"Rattlesnake netCDF layout), got {suffix!r}")
         if not (isinstance(timeout, (int, float)) and np.isfinite(timeout) and timeout > 0):
             raise MicrovibError(f"the player's timeout must be a positive number of seconds, got {timeout!r}")
         resolve_program(self.argv[0])
@@ -104,7 +106,7 @@ class CommandPlayer:
         with tempfile.TemporaryDirectory(prefix="microvib-play-") as folder:
             drive_path = Path(folder) / f"drive{self.suffix}"
             measured_path = Path(folder) / f"measured{self.suffix}"
-            write_columns(drive_path, LEG_COLUMNS, time, drive)
+            _write_drive(drive_path, time, drive)
             argv = [a.replace("{drive}", str(drive_path)).replace("{measured}", str(measured_path))
                     for a in self.argv]
             log = Path(folder) / "output.log"
@@ -140,6 +142,19 @@ class CommandPlayer:
         if not np.all(np.isfinite(measured)):
             raise MicrovibError(f"{what}: the measurement is not finite everywhere")
         return measured
+
+
+def _write_drive(path: Path, time, drive) -> None:
+    """The drive as the player reads it: CSV or ``.npy``, or UFF 58 or netCDF (:mod:`.export`'s writers)."""
+    if path.suffix == ".uff":
+        from .uff import write_time_uff
+        write_time_uff(path, [(time, drive)], LEG_COLUMNS)
+    elif path.suffix == ".nc":
+        from .rattlesnake_nc import write_time_netcdf
+        write_time_netcdf(path, [(time, drive)], LEG_COLUMNS, sample_rate=1.0 / float(time[1] - time[0]),
+                          kind="drive")
+    else:
+        write_columns(path, LEG_COLUMNS, time, drive)
 
 
 def _stop(proc: subprocess.Popen) -> None:

@@ -5,10 +5,13 @@ array of shape (n, 1 + k) with the same columns in the same order (exact,
 about half the size and forty times faster to write). Both are read and
 written in blocks (:class:`SeriesReader`, :class:`SeriesWriter`), so their
 length is not bounded by memory; readers name the file, line and column of
-every problem.
+every problem. A UFF 58 or Rattlesnake-layout netCDF file is read by the same
+interface (:data:`EXCHANGE_READERS`: :mod:`.uff`, :mod:`.rattlesnake_nc`).
 """
 
 from __future__ import annotations
+
+import importlib
 
 import contextlib
 import csv
@@ -42,6 +45,12 @@ UNIFORM_RTOL = 1e-6
 SERIES_BLOCK = 50_000
 
 
+#: Readers of the exchange formats, by suffix: modules that build on this one (they subclass SeriesReader),
+#: so they are found by name when a file of theirs is opened, not imported here.
+EXCHANGE_READERS = {".uff": (".uff", "UffSeriesReader"), ".unv": (".uff", "UffSeriesReader"),
+                    ".nc": (".rattlesnake_nc", "NetcdfSeriesReader"), ".nc4": (".rattlesnake_nc", "NetcdfSeriesReader")}
+
+
 def is_npy(path) -> bool:
     return Path(path).suffix.lower() == ".npy"
 
@@ -53,8 +62,11 @@ class SeriesReader:
     ----------
     path : path-like
         CSV with a header naming ``time`` and ``columns`` (any order, ``#``
-        comments and blank lines allowed), or ``.npy`` of shape (n, 1 + k)
-        in the order ``time, *columns``.
+        comments and blank lines allowed), ``.npy`` of shape (n, 1 + k)
+        in the order ``time, *columns``, or an exchange file: UFF 58
+        (``.uff``, ``.unv``, :mod:`.uff`) or the Rattlesnake netCDF4 layout
+        (``.nc``, ``.nc4``, :mod:`.rattlesnake_nc`), its channels matched to
+        the columns (:mod:`.channels`).
     columns : sequence of str
 
     Attributes
@@ -75,7 +87,12 @@ class SeriesReader:
 
     def __new__(cls, path, columns):
         if cls is SeriesReader:           # the file's suffix chooses the reader
-            cls = NpySeriesReader if is_npy(path) else CsvSeriesReader
+            suffix = Path(path).suffix.lower()
+            if suffix in EXCHANGE_READERS:
+                module, name = EXCHANGE_READERS[suffix]
+                cls = getattr(importlib.import_module(module, __package__), name)
+            else:
+                cls = NpySeriesReader if is_npy(path) else CsvSeriesReader
         return super().__new__(cls)
 
     def __init__(self, path, columns):

@@ -13,6 +13,11 @@ with the speed given in one of three ways:
 * a ``speed_rpm`` column (a run-up or run-down, monotonic);
 * a ``tacho`` column: a once-per-revolution pulse train (any two levels; rising edges count).
 
+A record may also be a UFF 58 file (``.uff``, ``.unv``) or a Rattlesnake-layout netCDF4 file (``.nc``,
+``.nc4``), its channels found by name or by direction and unit (:mod:`.channels`: the wrench at node 1,
+``speed_rpm`` at 301, ``tacho`` at 302); a constant speed then comes from the sidecar (``w1500.uff.toml``), and
+a problem's "line" is the sample's number, from 1.
+
 Forces in N and moments in N m, in the table's frame about the table's origin; the spin axis and the
 wheel's centre in that frame are given to the fit (:func:`microvib.disturbance.wheel_fit.fit_wheel`).
 Every problem names the file, and the line where there is one: a gap in time, a value that is not finite,
@@ -66,9 +71,13 @@ class WheelRecord:
         return bool(np.all(np.isfinite(self.wrench[:, 5])))
 
 
-def _stated_speed(path: Path):
+#: Exchange files a record may be (read through :class:`~.series.SeriesReader`).
+EXCHANGE_SUFFIXES = (".uff", ".unv", ".nc", ".nc4")
+
+
+def stated_speed(path: Path):
     """The constant speed [rpm] stated in a header comment or a sidecar, or None."""
-    for number, text in text_lines(path):
+    for number, text in ([] if path.suffix.lower() in EXCHANGE_SUFFIXES else text_lines(path)):
         if text.strip() and not text.lstrip().startswith("#"):
             break
         match = _SPEED_COMMENT.match(text)
@@ -140,11 +149,22 @@ def _tacho_angle(path, time, pulses, lines):
     return angle(time[keep]), angle.derivative()(time[keep]), keep
 
 
-def read_record(path) -> WheelRecord:
-    """Read one record (see the module's format); raises :class:`InputFileError` naming file and line."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputFileError(str(path), "file not found" if not path.exists() else "not a file")
+def _exchange_table(path: Path):
+    """``(header, data, sample numbers)`` of a UFF 58 or netCDF record: Fx..My, and Mz, speed_rpm and tacho where
+    the file holds them."""
+    from .channels import match_columns
+    from .series import SeriesReader
+
+    required = SeriesReader(path, RECORD_CHANNELS[:5])
+    picks = match_columns(path, required.channels, _OPTIONAL, optional=_OPTIONAL)
+    header = ["time", *RECORD_CHANNELS[:5], *(n for n, p in zip(_OPTIONAL, picks) if p is not None)]
+    reader = SeriesReader(path, header[1:])
+    data = np.concatenate([np.column_stack([t, v]) for t, v in reader.blocks()])
+    return header, data, np.arange(1, data.shape[0] + 1)
+
+
+def _csv_table(path: Path):
+    """``(header, data, line numbers, header line)`` of a CSV record, its columns checked."""
     header_line, header = csv_header(path, ("time",) + RECORD_CHANNELS)
     header = [h.strip() for h in header]
     for name in ("time",) + RECORD_CHANNELS[:5]:
@@ -158,6 +178,18 @@ def read_record(path) -> WheelRecord:
     if len(set(header)) != len(header):
         raise InputFileError(str(path), "duplicate column names", line=header_line)
     data, lines = _table(path, header_line, header)
+    return header, data, lines, header_line
+
+
+def read_record(path) -> WheelRecord:
+    """Read one record (see the module's format); raises :class:`InputFileError` naming file and line."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputFileError(str(path), "file not found" if not path.exists() else "not a file")
+    if path.suffix.lower() in EXCHANGE_SUFFIXES:
+        (header, data, lines), header_line = _exchange_table(path), None
+    else:
+        header, data, lines, header_line = _csv_table(path)
     if data.shape[0] < 16:
         raise InputFileError(str(path), f"only {data.shape[0]} samples; a record needs many revolutions")
     col = {name: data[:, header.index(name)] for name in header}
@@ -170,7 +202,7 @@ def read_record(path) -> WheelRecord:
         raise InputFileError(str(path), f"time is not uniformly sampled (a gap or a repeat): step {step[k]:.9g} s "
                                         f"here, {dt:.9g} s elsewhere", line=int(lines[k + 1]), column="time")
     wrench = np.stack([col.get(name, np.full(time.size, np.nan)) for name in RECORD_CHANNELS], axis=1)
-    stated = _stated_speed(path)
+    stated = stated_speed(path)
     given = [name for name in ("speed_rpm", "tacho") if name in col] + (["a stated speed"] if stated else [])
     if len(given) != 1:
         raise InputFileError(str(path), "the wheel's speed must be given once: a '# speed_rpm = ...' comment "
