@@ -113,12 +113,10 @@ def library_case(target_path: Path, folder: Path) -> tuple[int, str]:
     told = []
     folder.mkdir(parents=True, exist_ok=True)
 
-    class Keep:
-        def excitation(self, e):
-            write_columns(folder / "excitation.csv", ("f1", "f2", "f3", "f4", "f5", "f6"), e.time, e.drive)
-
-        def played(self, p):
-            write_columns(folder / f"drive_{p.index}.csv", ("f1", "f2", "f3", "f4", "f5", "f6"), p.time, p.drive)
+    class Keep:                             # every drive the loop hands its player, as it hands it over
+        def playing(self, index, kind, time_, drive):
+            name = "excitation.csv" if index == 0 else f"drive_{index}.csv"
+            write_columns(folder / name, ("f1", "f2", "f3", "f4", "f5", "f6"), time_, drive)
 
         def __getattr__(self, name):
             return lambda *a, **k: None
