@@ -89,13 +89,19 @@ def test_a_campaign_refuses_a_target_beyond_the_rig_before_the_excitation(tmp_pa
     assert not list(out.glob("excitation*")) and not list(out.glob("drive_*"))
 
 
-def test_the_engine_and_a_users_player_are_held_to_the_same_limits(tmp_path):
-    """--engine plays the rig's machine in MuJoCo, whose coils never saturate: the rig file's limits still hold.
-    A user's --player is held to the design's (--config): the command is never started for a refused target."""
-    target = _scaled_tones(tmp_path, 1000)
-    r = CliRunner().invoke(app, ["campaign", "--target", str(target), "--rig", str(RIG), "--engine",
-                                 "--out", str(tmp_path / "e"), *QUICK])
+@pytest.mark.engine
+def test_the_engine_is_held_to_the_rig_files_limits(tmp_path):
+    """--engine plays the rig's machine in MuJoCo, whose coils never saturate: the rig file's limits still hold."""
+    pytest.importorskip("mujoco", reason="MuJoCo engine not installed (pip install microvib[verify])")
+    r = CliRunner().invoke(app, ["campaign", "--target", str(_scaled_tones(tmp_path, 1000)), "--rig", str(RIG),
+                                 "--engine", "--out", str(tmp_path / "e"), *QUICK])
     assert r.exit_code == 4, r.output
+    assert "max_force = 20 N (the rig file example_rig.toml)" in r.output
+
+
+def test_a_users_player_is_held_to_the_designs_limits(tmp_path):
+    """A user's --player is held to the design's (--config): the command is never started for a refused target."""
+    target = _scaled_tones(tmp_path, 1000)
     design = tmp_path / "design.toml"
     text = (DATA / "paper_simulator.toml").read_text()
     design.write_text(text.replace("[legs]", "[legs]\nmax_force = 20.0", 1))

@@ -93,6 +93,7 @@ def test_coupled_modes_are_the_roots_of_the_determinant():
 def test_the_engine_wheel_passes_what_the_derivation_says():
     """The rotor integrated in MuJoCo, decoupled and coupled, its imbalance its own mass distribution: every tone
     it puts on the table is the derived transmissibility times its source, to the engine's accuracy."""
+    pytest.importorskip("mujoco", reason="MuJoCo engine not installed (pip install microvib[verify])")
     from microvib.machine.wheel_engine import record_engine_wheel, speed_loop_transmission
 
     rng = np.random.default_rng(7)
@@ -129,6 +130,7 @@ def test_the_engine_wheel_passes_what_the_derivation_says():
 def test_the_whirls_come_out_of_the_integration():
     """The engine's floor alone: the forward and backward parts of its rocking moment peak where the gyroscopic
     rotor's whirls are, and their levels are the derived transmissibility's."""
+    pytest.importorskip("mujoco", reason="MuJoCo engine not installed (pip install microvib[verify])")
     from microvib.machine.wheel_engine import record_engine_wheel
 
     wheel = RotorWheel(ROTOR, {}, {"rocking_moment": 1e-4, "radial_force": 1e-3}, CENTRE)
@@ -159,6 +161,7 @@ def test_the_whirls_come_out_of_the_integration():
 def test_wheel_record_synthesis_agrees_with_the_engine():
     """`wheel record` synthesises the same physical wheel from its modal form: its tones and its floor (each branch
     of the rocking moment) are the engine's, within the floor's own scatter."""
+    pytest.importorskip("mujoco", reason="MuJoCo engine not installed (pip install microvib[verify])")
     from microvib.machine.wheel_engine import record_engine_wheel
 
     wheel = RotorWheel(ROTOR, SOURCES, {"radial_force": 3e-5, "axial_force": 1e-5, "rocking_moment": 1e-6,
