@@ -3,7 +3,8 @@
 Measured by hand (about 20 s a trial). Each trial runs a short tone campaign on the example rig in a
 subprocess (``microvib campaign --sample-rate 5000 --excitation-duration 1.5 --iterations 3 --duration 0.3``),
 sends it SIGINT or SIGTERM (alternately) at a time drawn uniformly from ``--window`` seconds after its start
-(seeded by the trial's number), then checks:
+(seeded by the trial's number), or, with ``--from-play``, that many seconds after ``play 1`` is printed (so
+that the signal lands among the plays), then checks:
 
 * **lost**: a play whose result line was printed (``play K (...)`` and its ``amplitude ...`` line), or the
   excitation where ``calibrate`` was printed, whose drive and measurement are not both in the folder;
@@ -13,7 +14,7 @@ sends it SIGINT or SIGTERM (alternately) at a time drawn uniformly from ``--wind
 
 Usage::
 
-    python docs/by-hand/interrupt_trials.py OUT [--trials 20] [--window 1 14]
+    python docs/by-hand/interrupt_trials.py OUT [--trials 20] [--window 1 14] [--from-play]
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ def _printed(lines: list[str]) -> tuple[bool, set[int]]:
     return excitation, plays
 
 
-def trial(k: int, out: Path, window: tuple[float, float], reference: dict) -> dict:
+def trial(k: int, out: Path, window: tuple[float, float], reference: dict, from_play: bool = False) -> dict:
     rng = np.random.default_rng(k)
     sig = signal.SIGINT if k % 2 == 0 else signal.SIGTERM
     at = float(rng.uniform(*window))
@@ -61,6 +62,12 @@ def trial(k: int, out: Path, window: tuple[float, float], reference: dict) -> di
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
     reader.start()
+    if from_play:                   # the time counts from when the first play is announced
+        started = time.perf_counter()
+        while proc.poll() is None and not any(line.startswith("play 1 (") for line in list(lines)):
+            if time.perf_counter() - started > 120:
+                break
+            time.sleep(0.01)
     time.sleep(at)
     if proc.poll() is None:
         proc.send_signal(sig)
@@ -72,7 +79,10 @@ def trial(k: int, out: Path, window: tuple[float, float], reference: dict) -> di
         lost.append("excitation")
     lost += [f"play {p}" for p in sorted(plays)
              if not ((folder / f"drive_{p}.csv").is_file() and (folder / f"measured_{p}.csv").is_file())]
-    finished = proc.returncode in (0, 3)
+    marker = folder / "campaign.json"
+    # finished: it ended by itself, or the signal came after it had written everything (its state done) and
+    # stopped the interpreter on its way out (exit -2 or -15)
+    finished = proc.returncode in (0, 3) or (marker.is_file() and json.loads(marker.read_text()).get("state") == "done")
     resumed = subprocess.run(_command(folder), capture_output=True, text=True, timeout=300)
     reused = re.findall(r"the folder's from before \((\S+?)\)", resumed.stderr)
     wanted = (["excitation_measured.csv"] if excitation else []) + [f"measured_{p}.csv" for p in sorted(plays)]
@@ -93,6 +103,8 @@ def main() -> None:
     parser.add_argument("out", type=Path)
     parser.add_argument("--trials", type=int, default=20)
     parser.add_argument("--window", type=float, nargs=2, default=(1.0, 14.0))
+    parser.add_argument("--from-play", action="store_true",
+                        help="count the window from when 'play 1' is printed, not from the start")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     ref = args.out / "uninterrupted"
@@ -101,7 +113,7 @@ def main() -> None:
     subprocess.run(_command(ref), capture_output=True, text=True, timeout=300)
     print(f"uninterrupted run: {time.perf_counter() - started:.1f} s")
     reference = json.loads((ref / "summary.json").read_text())
-    rows = [trial(k, args.out, tuple(args.window), reference) for k in range(args.trials)]
+    rows = [trial(k, args.out, tuple(args.window), reference, args.from_play) for k in range(args.trials)]
     print("| trial | signal | at [s] | exit | excitation told | plays told | lost | reused on resume | "
           "same as uninterrupted |")
     print("|---|---|---|---|---|---|---|---|---|")

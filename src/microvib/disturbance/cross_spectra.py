@@ -99,8 +99,9 @@ def effective_dof(window, hop: int, segments: int) -> float:
 
 
 def line_correlation(window, hop: int, segments: int, lags: int) -> np.ndarray:
-    """The correlation ``rho_k`` (lags + 1,) of a Welch estimate's ASD at lines ``k = 0 .. lags`` apart, for a
-    spectrum smooth over a few lines: with the DFT values complex Gaussian, ``cov(|X|^2, |Y|^2) = |E X Y*|^2``, so
+    """The correlation ``rho_k`` (lags + 1,) of a Welch estimate's ASD at lines ``k`` apart, from 0 to ``lags``,
+    for a spectrum smooth over a few lines: with the DFT values complex Gaussian, ``cov(|X|^2, |Y|^2) = |E X Y*|^2``,
+    so::
 
         rho_k = sum_d (K - |d|) |R_d(k)|^2 / sum_d (K - |d|) |R_d(0)|^2,   R_d(k) = sum_n w_n w_{n + d hop} e^{-2 pi i k n / N}
 

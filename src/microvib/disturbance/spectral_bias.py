@@ -8,12 +8,12 @@ line: at ``nu = 200`` the averaging alone gives 0.43 dB RMS per line and the 0.3
 **The mean of W lines' ratios.** With ``r_j = m_j / t_j`` each line's measured ASD over its target and ``rho_k``
 the estimate's correlation at lines ``k`` apart (:func:`~microvib.disturbance.cross_spectra.line_correlation`),
 the mean of ``W`` consecutive ratios has variance ``(2 / nu) sum_{j,l} rho_{|j-l|} / W^2``. It scatters, to the
-same mean and variance (Satterthwaite's approximation), as ``chi^2_{nu_W} / nu_W`` with
+same mean and variance (Satterthwaite's approximation), as ``chi^2_{nu_W} / nu_W`` with::
 
-    nu_W = nu W^2 / sum_{j,l=1..W} rho_{|j-l|}                                    (:func:`band_dof`)
+    nu_W = nu W^2 / sum_{j,l=1..W} rho_{|j-l|}
 
-(``nu_W ~ nu W / 1.9`` for a Hann window at half overlap), so its dB error's RMS from the averaging alone is
-``noise_rms_db(nu_W)``.
+(:func:`band_dof`; ``nu_W ~ nu W / 1.9`` for a Hann window at half overlap), so its dB error's RMS from the
+averaging alone is ``noise_rms_db(nu_W)``.
 
 **The test** (:func:`bias_test`). Per axis, the dB errors ``s_b`` of the means over ``B`` bands of ``W``
 consecutive lines (the last band takes the remainder), each over its floor ``sigma_b = noise_rms_db(nu_W)``:

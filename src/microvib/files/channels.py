@@ -5,19 +5,19 @@ exchange formats name a channel by the **point** it belongs to (a node number), 
 axes ``X+ Y+ Z+ RX+ RY+ RZ+``, their negatives, or none for a scalar) and its **unit**. This module is that
 correspondence, both ways:
 
-=====================  ======  =====================  ================  =================================
-microvib column         node    direction              unit              what it is
-=====================  ======  =====================  ================  =================================
-``Fx Fy Fz``            1       ``X+ Y+ Z+``           N                 the base wrench at the mount point O
-``Mx My Mz``            1       ``RX+ RY+ RZ+``        N m               (the simulator's base frame)
-``f1 .. f6``            101-106 none (along the leg)   N                 a leg's force command (a drive)
-``u1 .. u6``            101-106 none                   V                 a leg's amplifier command (a drive)
-``fx12 fx34``           201 203 ``X+``                 N                 the force plate's eight channels
-``fy14 fy23``           201 202 ``Y+``                 N                 (sensor pairs, by their first sensor)
-``fz1 .. fz4``          201-204 ``Z+``                 N
-``speed_rpm``           301     none                   rpm               a wheel's speed
-``tacho``               302     none                   V                 a once-per-revolution pulse train
-=====================  ======  =====================  ================  =================================
+===============  =======  ====================  ====  =====================================
+microvib column  node     direction             unit  what it is
+===============  =======  ====================  ====  =====================================
+``Fx Fy Fz``     1        ``X+ Y+ Z+``          N     the base wrench at the mount point O
+``Mx My Mz``     1        ``RX+ RY+ RZ+``       N m   (the simulator's base frame)
+``f1 .. f6``     101-106  none (along the leg)  N     a leg's force command (a drive)
+``u1 .. u6``     101-106  none                  V     a leg's amplifier command (a drive)
+``fx12 fx34``    201 203  ``X+``                N     the force plate's eight channels
+``fy14 fy23``    201 202  ``Y+``                N     (sensor pairs, by their first sensor)
+``fz1 .. fz4``   201-204  ``Z+``                N
+``speed_rpm``    301      none                  rpm   a wheel's speed
+``tacho``        302      none                  V     a once-per-revolution pulse train
+===============  =======  ====================  ====  =====================================
 
 Reading a file, a column is found by the channel's **name** where the file names it so (UFF's response
 entity name or first ID line; netCDF's ``comment``), else by its **direction and unit** (the wrench; a
@@ -48,8 +48,8 @@ UNIT_SPELLINGS = {
 
 @dataclass(frozen=True)
 class Channel:
-    """One channel of an exchange file: its ``name``, ``node``, ``direction`` (1..6 for ``X+ .. RZ+``, negative
-    for their negatives, 0 for a scalar), normalised ``unit`` and whether it is a drive (an excitation)."""
+    """One channel of an exchange file: its ``name``, ``node``, ``direction`` (1 to 6 for ``X+`` to ``RZ+``,
+    negative for their negatives, 0 for a scalar), normalised ``unit`` and whether it is a drive (an excitation)."""
 
     name: str
     node: int
@@ -59,7 +59,7 @@ class Channel:
 
     @property
     def direction_text(self) -> str:
-        """``X+`` .. ``RZ-``, or ``""`` for a scalar."""
+        """The direction as text, ``X+`` to ``RZ-``, or ``""`` for a scalar."""
         if self.direction == 0:
             return ""
         text = DIRECTIONS[abs(self.direction) - 1]
@@ -73,7 +73,8 @@ def normal_unit(text) -> str:
 
 
 def direction_code(text) -> int:
-    """``X+`` -> 1 .. ``RZ-`` -> -6 (``+`` may be left out); ``""`` or ``"0"`` -> 0; ValueError otherwise."""
+    """A direction as its code: ``X+`` is 1, ``Y+`` 2, up to ``RZ-``, -6 (``+`` may be left out); ``""`` or
+    ``"0"`` is 0 (a scalar); ValueError otherwise."""
     t = str(text).strip().upper()
     if t in ("", "0", "NONE", "SCALAR"):
         return 0
