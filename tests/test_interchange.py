@@ -265,6 +265,22 @@ def _bad(tmp_path, case):
     elif case == "text as netcdf":
         p = tmp_path / "bad.nc"
         p.write_text("not netcdf")
+    elif case == "a NaN in netcdf":
+        p = tmp_path / "bad.nc"
+        with netCDF4.Dataset(str(p), "w") as ds:
+            ds.createDimension("response_channels", 6)
+            ds.createDimension("time_samples", None)
+            ds.sample_rate = 5000.0
+            data = ds.createVariable("time_data", "f8", ("response_channels", "time_samples"))
+            values = np.ones((6, 10001))
+            values[3, 4321] = np.nan
+            data[:, :] = values
+            table = ds.createGroup("channels")
+            for name, column in (("node_number", ["1"] * 6), ("node_direction", ["X+", "Y+", "Z+", "RX+", "RY+", "RZ+"]),
+                                 ("unit", ["N"] * 3 + ["N m"] * 3)):
+                var = table.createVariable(name, str, ("response_channels",))
+                for k, v in enumerate(column):
+                    var[k] = v
     else:                                  # a netCDF file of another layout
         p = tmp_path / "bad.nc"
         with netCDF4.Dataset(str(p), "w") as ds:
@@ -277,6 +293,7 @@ def _bad(tmp_path, case):
     ("text as uff", "holds no dataset 58"), ("truncated uff", "bad.uff"),
     ("no moments", "no channel for Mx"), ("moment in lbf in", "'lbf in'; microvib reads Mx in N m"),
     ("two X+ force channels", "2 channels have direction X+"), ("text as netcdf", "not a readable netCDF4 file"),
+    ("a NaN in netcdf", "time_data sample 4322 of Mx is not finite"),
     ("netcdf of another layout", "no time_data")])
 def test_a_bad_exchange_file_is_one_line_naming_it_and_nothing_is_written(played, tmp_path, case, fragment):
     exc, meas, _ = played
