@@ -71,6 +71,10 @@ def test_a_measured_wrench_and_a_drive_in_uff_read_exactly_by_microvib_pyuff_and
     assert [str(c) for c in th.coordinate.flatten()] == ["1X+", "1Y+", "1Z+", "1RX+", "1RY+", "1RZ+"]
     # (SDynPy keeps the record's abscissa increment in single precision: its times drift by ~1e-8 of a step)
     assert np.array_equal(th.ordinate, w.T) and np.max(np.abs(th.abscissa[0] - t)) < 1e-3 * (t[1] - t[0])
+    drive_sets = pyuff.UFF(str(tmp_path / "exc.uff")).read_sets()
+    assert [(int(s["rsp_node"]), int(s["ordinate_spec_data_type"])) for s in drive_sets] == [(100 + j, 13)
+                                                                                             for j in range(1, 7)]
+    assert all(np.array_equal(np.asarray(s["data"]), d[:, j]) for j, s in enumerate(drive_sets))
     drives = sdpy.data.from_unv(sdpy.uff.readunv(str(tmp_path / "exc.uff")))
     assert [str(c) for c in drives.coordinate.flatten()] == [f"{100 + j}" for j in range(1, 7)]
     assert np.array_equal(drives.ordinate, d.T)
@@ -110,7 +114,16 @@ def test_an_identified_response_in_uff_is_read_exactly_by_microvib_and_by_sdynpy
         j = int(str(reference)) - 101
         assert str(response)[0] == "1" and 0 <= j < 6
         assert np.array_equal(element.ordinate, a["H"][keep, i, j])
-    assert "CoherenceArray" in kinds or "MultipleCoherenceArray" in kinds
+    coherence = kinds.get("MultipleCoherenceArray", kinds.get("CoherenceArray"))
+    for element in coherence.flatten():
+        i = ("X+", "Y+", "Z+", "RX+", "RY+", "RZ+").index(str(element.coordinate[0])[1:])
+        assert np.array_equal(element.ordinate, a["coherence"][keep, i])
+    # pyuff's own reader: the 36 responses, complex, from reference node 101-106 to node 1
+    sets = [r for r in pyuff.UFF(str(tmp_path / "frf.uff")).read_sets() if int(r["func_type"]) == 4]
+    assert len(sets) == 36
+    for r in sets:
+        i, j = abs(int(r["rsp_dir"])) - 1, int(r["ref_node"]) - 101
+        assert int(r["rsp_node"]) == 1 and np.array_equal(np.asarray(r["data"]), a["H"][keep, i, j])
 
 
 @pytest.mark.slow
@@ -251,7 +264,7 @@ def _bad(tmp_path, case):
         t = np.arange(100) / 100.0
         _pyuff_writes(good, t, np.ones((6, 100)), DIRECTIONS, ["N"] * 3 + ["N m"] * 3)
         p = tmp_path / "bad.uff"
-        p.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+        p.write_bytes(good.read_bytes()[: good.stat().st_size * 3 // 5])      # inside the fourth record
     elif case == "no moments":
         p = tmp_path / "bad.uff"
         _pyuff_writes(p, np.arange(100) / 100.0, np.ones((3, 100)), (1, 2, 3), ["N"] * 3)
@@ -290,7 +303,7 @@ def _bad(tmp_path, case):
 
 
 @pytest.mark.parametrize("case, fragment", [
-    ("text as uff", "holds no dataset 58"), ("truncated uff", "bad.uff"),
+    ("text as uff", "truncated, or not UFF"), ("truncated uff", "truncated, or not UFF"),
     ("no moments", "no channel for Mx"), ("moment in lbf in", "'lbf in'; microvib reads Mx in N m"),
     ("two X+ force channels", "2 channels have direction X+"), ("text as netcdf", "not a readable netCDF4 file"),
     ("a NaN in netcdf", "time_data sample 4322 of Mx is not finite"),
@@ -302,9 +315,6 @@ def test_a_bad_exchange_file_is_one_line_naming_it_and_nothing_is_written(played
     line = one_line_error(run(["identify", "--drive", exc, "--measured", bad, "--out", out]), fragment)
     assert str(bad.name) in line
     assert not out.exists()
-    exported = tmp_path / "x.nc"
-    one_line_error(run(["export", bad, "--format", "netcdf", "--out", exported]))
-    assert not exported.exists() and not list(tmp_path.glob(".x.nc*"))
 
 
 def test_export_refuses_what_it_cannot_write_before_writing_anything(played, tmp_path):
@@ -384,3 +394,78 @@ def test_a_plates_eight_channels_cross_both_formats_and_give_the_same_wrench(pla
     channels = sdpy.data.from_unv(sdpy.uff.readunv(str(tmp_path / "raw.uff")))
     assert [str(c) for c in channels.coordinate.flatten()] == ["201X+", "203X+", "201Y+", "202Y+", "201Z+", "202Z+",
                                                                 "203Z+", "204Z+"]
+
+
+def test_a_record_that_fails_deep_inside_leaves_nothing_and_export_never_writes_over_its_source(played, tmp_path):
+    """A value that is not finite 150 000 samples in: found while writing, after blocks are on disk; the export
+    takes them back (no file, no temporary). A campaign folder whose second play is bad leaves no folder."""
+    n = 200_000
+    t = np.arange(n) / 5000.0
+    w = np.random.default_rng(2).normal(size=(n, 6))
+    w[150_000, 2] = np.nan
+    bad = tmp_path / "long.csv"
+    np.savetxt(bad, np.column_stack([t, w]), delimiter=",", header="time,Fx,Fy,Fz,Mx,My,Mz", comments="")
+    for fmt, ext in (("uff", ".uff"), ("netcdf", ".nc")):
+        out = tmp_path / f"long{ext}"
+        one_line_error(run(["export", bad, "--format", fmt, "--out", out]), "long.csv", "150002")
+        assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["long.csv"]
+    exc, meas, frf = played
+    folder = tmp_path / "campaign"
+    folder.mkdir()
+    (folder / "summary.json").write_text("{}")
+    for name, source in (("excitation.csv", exc), ("excitation_measured.csv", meas), ("drive_1.csv", exc)):
+        (folder / name).write_bytes(source.read_bytes())
+    text = meas.read_text().splitlines()
+    text[5000] = ",".join(["nan"] * 7)
+    (folder / "measured_1.csv").write_text("\n".join(text) + "\n")
+    one_line_error(run(["export", folder, "--format", "uff", "--out", tmp_path / "x"]), "measured_1.csv")
+    assert not (tmp_path / "x").exists()
+    copy = tmp_path / "m.csv"
+    copy.write_bytes(meas.read_bytes())
+    one_line_error(run(["export", copy, "--format", "uff", "--out", copy]), "the same file")
+    assert copy.read_bytes() == meas.read_bytes()
+
+
+def test_a_long_record_in_segments_reads_back_whole_and_a_cut_file_is_refused(tmp_path):
+    from microvib.files.uff import write_time_uff
+    t = np.arange(100) / 100.0
+    w = np.random.default_rng(4).normal(size=(100, 6))
+    path = tmp_path / "seg.uff"
+    write_time_uff(path, [(t[:45], w[:45]), (t[45:], w[45:])], WRENCH, segment=30)
+    assert len(pyuff.UFF(str(path)).read_sets()) == 24                # four segments of each of six channels
+    t2, w2 = read_wrench(path)
+    assert np.array_equal(t2, t) and np.array_equal(w2, w)
+    data = path.read_bytes()
+    for cut in (len(data) - 3, len(data) - 400, int(0.8 * len(data))):
+        (tmp_path / "cut.uff").write_bytes(data[:cut])
+        one_line_error(run(["compare", "--wrench", tmp_path / "cut.uff", "--ramp", "0.1"]), "cut.uff")
+
+
+def test_channels_named_in_a_sidecar_and_by_name_with_their_signs(tmp_path):
+    """Two X+ force channels: a sidecar names which is Fx (by position, or by name with its sign flipped); a
+    channel named Fy but measured along Y- is taken with its sign flipped; two columns on one channel refused."""
+    t = np.arange(200) / 1000.0
+    w = np.random.default_rng(6).normal(size=(200, 6))
+    spare = np.random.default_rng(7).normal(size=200)
+    path = tmp_path / "cell.uff"
+    out = pyuff.UFF(str(path))
+    rows = [("spare", 1, "N", spare), ("Fx", 1, "N", w[:, 0]), ("Fy", -2, "N", -w[:, 1]), ("Fz", 3, "N", w[:, 2]),
+            ("Mx", 4, "N m", w[:, 3]), ("My", 5, "N m", w[:, 4]), ("Mz", 6, "N m", w[:, 5])]
+    for name, direction, unit, values in rows:
+        out.write_sets(pyuff.prepare_58(
+            binary=1, id1=name, func_type=1, rsp_node=9, rsp_dir=direction, ref_node=0, ref_dir=0, data=values,
+            x=t, abscissa_spec_data_type=17, ordinate_spec_data_type=9, ordinate_len_unit_exp=int(unit != "N"),
+            ordinate_force_unit_exp=1, ordinate_axis_units_lab=unit, rsp_ent_name=name, ref_ent_name="NONE",
+            orddenom_spec_data_type=0, orddenom_len_unit_exp=0, orddenom_force_unit_exp=0, orddenom_temp_unit_exp=0,
+            orddenom_axis_units_lab="NONE", z_axis_spec_data_type=0, z_axis_len_unit_exp=0, z_axis_force_unit_exp=0,
+            z_axis_temp_unit_exp=0, z_axis_axis_units_lab="NONE", abscissa_len_unit_exp=0,
+            abscissa_force_unit_exp=0, abscissa_temp_unit_exp=0, abscissa_axis_units_lab="s",
+            ordinate_temp_unit_exp=0, ver_num=0, load_case_id=0, id2="", id3="", id4="", id5=""), mode="add")
+    assert np.array_equal(read_wrench(path)[1], w)          # by name; Fy's Y- flipped
+    side = tmp_path / "cell.uff.channels.toml"
+    side.write_text('[channels]\nFx = 1\n')                   # the spare channel is Fx, by its position
+    assert np.array_equal(read_wrench(path)[1][:, 0], spare)
+    side.write_text('[channels]\nFx = -1\n')
+    assert np.array_equal(read_wrench(path)[1][:, 0], -spare)
+    side.write_text('[channels]\nFx = 2\nFy = 2\n')
+    one_line_error(run(["compare", "--wrench", path, "--ramp", "0.01"]), "Fy and Fx would both be channel 2")

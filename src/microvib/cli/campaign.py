@@ -196,13 +196,14 @@ def campaign(out: Path = typer.Option(..., "--out", file_okay=False, help="Folde
     from ..machine.limits import PlayLimits
     limits = PlayLimits()
     if player is not None or player_stream is not None:
+        from ..files import drive_columns
         if player is not None:
             formats = {"csv": ".csv", "npy": ".npy", "uff": ".uff", "netcdf": ".nc"}
             if player_format not in formats:
                 raise RequestError("player_format", f"must be csv, npy, uff or netcdf, got {player_format!r}")
-            play = CommandPlayer(player, timeout=player_timeout, suffix=formats[player_format])
+            play = CommandPlayer(player, timeout=player_timeout, suffix=formats[player_format],
+                                 columns=drive_columns(design.simulator))
         else:
-            from ..files import drive_columns
             from ..files.stream_player import StreamCommandPlayer
             play = StreamCommandPlayer(player_stream, stall=player_stall, columns=drive_columns(design.simulator))
         if not PlayLimits.declared_by(design.simulator, "the design"):

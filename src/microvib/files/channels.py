@@ -125,7 +125,7 @@ def match_columns(path, channels: list[Channel], columns, *, optional=()) -> lis
     """For each of ``columns``, the index of the file's channel that holds it and the sign to take it with (the
     module docstring); an :class:`~microvib.errors.InputFileError` naming the file and the column where none
     (``None`` for a column in ``optional``), or where the channel's unit is not the column's."""
-    path = Path(path)
+    path, columns = Path(path), list(columns)
     mapping = _mapping(path)
     source = str(path)
     names = [c.name for c in channels]
@@ -150,11 +150,17 @@ def match_columns(path, channels: list[Channel], columns, *, optional=()) -> lis
                 raise InputFileError(source + ".channels.toml", f"{column} = {given!r}: no channel of that name")
         elif names.count(column) == 1:
             index = names.index(column)
+            if want.direction and channels[index].direction == -want.direction:
+                sign = -1.0                 # named so, but measured along the opposite direction
         elif want.direction != 0 and not want.drive:
-            found = [i for i, c in enumerate(channels) if not c.drive and abs(c.direction) == want.direction
-                     and c.unit == want.unit]
-            if want.node >= 200:            # a plate channel: the point as well
-                found = [i for i in found if channels[i].node == want.node]
+            found = []
+            for drives_too in (False, True):  # a force another program typed as an excitation, where no other is
+                found = [i for i, c in enumerate(channels) if (drives_too or not c.drive)
+                         and abs(c.direction) == want.direction and c.unit == want.unit]
+                if want.node >= 200:        # a plate channel: the point as well
+                    found = [i for i in found if channels[i].node == want.node]
+                if found:
+                    break
             if len(found) > 1:
                 nodes = sorted({channels[i].node for i in found})
                 raise InputFileError(source, f"{column}: {len(found)} channels have direction {want.direction_text} "
@@ -184,5 +190,10 @@ def match_columns(path, channels: list[Channel], columns, *, optional=()) -> lis
         if channels[index].unit != want.unit:
             raise InputFileError(source, f"{column} is channel {index + 1} ({channels[index].name or 'unnamed'}), "
                                          f"in {channels[index].unit!r}; microvib reads {column} in {want.unit}")
+        taken = [k for k, pick in enumerate(out) if pick is not None and pick[0] == index]
+        if taken:
+            raise InputFileError(source, f"{column} and {columns[taken[0]]} would both be channel {index + 1} "
+                                         f"({channels[index].name or 'unnamed'}); name each in "
+                                         f"{path.name}.channels.toml")
         out.append((index, sign))
     return out

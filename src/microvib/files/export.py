@@ -19,12 +19,14 @@ failure leaves nothing half written.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputFileError, MicrovibError
+from ..errors import InputFileError, MicrovibError, OutputError
 from .channels import column_channel
+from .output import check_outputs, write_text
 from .series import SERIES_BLOCK, SeriesReader
 from .wheel_records import stated_speed
 
@@ -120,6 +122,7 @@ def export(source, fmt: str, out, *, progress=print) -> list[Path]:
         raise InputFileError(str(source), "not found")
     if source.is_dir():
         return _campaign(source, fmt, out, progress)
+    check_outputs({"SOURCE": source}, {"--out": out, "the speed sidecar of --out": Path(str(out) + ".toml")})
     if source.suffix.lower() == ".npz":
         if fmt != "uff":
             raise MicrovibError(f"{source}: an identified response is exported as UFF 58 (--format uff); the "
@@ -135,7 +138,7 @@ def export(source, fmt: str, out, *, progress=print) -> list[Path]:
     if speed is None:
         return [out]
     side = Path(str(out) + ".toml")            # a wheel record's constant speed, where the reader looks for it
-    side.write_text(f"# the wheel's speed over {out.name}, from {source.name}\nspeed_rpm = {speed[0]!r}\n")
+    write_text(side, f"# the wheel's speed over {out.name}, from {source.name}\nspeed_rpm = {speed[0]!r}\n")
     progress(f"wrote {side}: its speed, {speed[0]:g} rpm")
     return [out, side]
 
@@ -159,28 +162,47 @@ def _campaign(folder: Path, fmt: str, out: Path, progress) -> list[Path]:
         drive_columns = _npy_columns(found[0], "drive")
         readers = [SeriesReader(found[0], drive_columns),
                    SeriesReader(got[0], ("Fx", "Fy", "Fz", "Mx", "My", "Mz"))]
+        if readers[0].rows != readers[1].rows:
+            raise InputFileError(str(got[0]), f"holds {readers[1].rows} samples, its drive {found[0].name} "
+                                              f"{readers[0].rows}: not the measurement of that drive")
         jobs.append((name, readers, drive_columns + ("Fx", "Fy", "Fz", "Mx", "My", "Mz")))
     if not jobs:
         raise InputFileError(str(folder), "holds no drive and measurement to export")
-    out.mkdir(parents=True, exist_ok=True)
+    frf = None
+    if (folder / "frf.npz").is_file():
+        from .frf import read_frf
+        frf = read_frf(folder / "frf.npz")            # checked before anything is written
+    made = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {out}: cannot make the folder: {exc.strerror or exc}") from None
     written, index = [], {"kind": "microvib export", "format": fmt, "source": str(folder.resolve()), "files": {}}
-    for name, readers, columns in jobs:
-        path = out / f"{name}{ext}"
-        rows = _write_record(readers, columns, path, fmt)
-        written.append(path)
-        index["files"][path.name] = {"holds": f"{name.replace('_', ' ')}: its drive and the wrench measured",
-                                     "columns": list(columns), "samples": rows,
-                                     "from": [r.path.name for r in readers]}
-        progress(f"wrote {path}: {rows} samples")
-    if (folder / "frf.npz").is_file() and fmt in FORMATS:
-        path = out / "frf.uff"
-        count = _frf(folder / "frf.npz", path)
-        written.append(path)
-        index["files"][path.name] = {"holds": "the identified response: H, coherence, standard errors (UFF 58)",
-                                     "records": count, "from": ["frf.npz"]}
-        progress(f"wrote {path}: {count} UFF 58 records")
-    (out / "export.json").write_text(json.dumps(index, indent=1) + "\n")
-    written.append(out / "export.json")
+    try:                  # a failure part way (a bad sample deep in a record) takes back what was written
+        for name, readers, columns in jobs:
+            path = out / f"{name}{ext}"
+            rows = _write_record(readers, columns, path, fmt)
+            written.append(path)
+            index["files"][path.name] = {"holds": f"{name.replace('_', ' ')}: its drive and the wrench measured",
+                                         "columns": list(columns), "samples": rows,
+                                         "from": [r.path.name for r in readers]}
+            progress(f"wrote {path}: {rows} samples")
+        if frf is not None:
+            from .uff import write_frf_uff
+            path = out / "frf.uff"
+            count = write_frf_uff(path, frf, drive_unit=_drive_unit(folder / "frf.npz"))
+            written.append(path)
+            index["files"][path.name] = {"holds": "the identified response: H, coherence, standard errors "
+                                                  "(UFF 58)", "records": count, "from": ["frf.npz"]}
+            progress(f"wrote {path}: {count} UFF 58 records")
+        write_text(out / "export.json", json.dumps(index, indent=1) + "\n")
+        written.append(out / "export.json")
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        if made:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     return written
 
 

@@ -77,7 +77,7 @@ class CommandPlayer:
         Seconds one play may take before the command (and every process it started) is stopped. [s]
     """
 
-    def __init__(self, argv, suffix: str = ".csv", timeout: float = DEFAULT_TIMEOUT):
+    def __init__(self, argv, suffix: str = ".csv", timeout: float = DEFAULT_TIMEOUT, columns=LEG_COLUMNS):
         self.argv = _argv(argv)
         if not self.argv:
             raise MicrovibError("the player command is empty")
@@ -90,7 +90,7 @@ class CommandPlayer:
         if not (isinstance(timeout, (int, float)) and np.isfinite(timeout) and timeout > 0):
             raise MicrovibError(f"the player's timeout must be a positive number of seconds, got {timeout!r}")
         resolve_program(self.argv[0])
-        self.suffix, self.timeout = suffix, float(timeout)
+        self.suffix, self.timeout, self.columns = suffix, float(timeout), tuple(columns)
         self.plays = 0
 
     def __repr__(self) -> str:
@@ -106,7 +106,7 @@ class CommandPlayer:
         with tempfile.TemporaryDirectory(prefix="microvib-play-") as folder:
             drive_path = Path(folder) / f"drive{self.suffix}"
             measured_path = Path(folder) / f"measured{self.suffix}"
-            _write_drive(drive_path, time, drive)
+            _write_drive(drive_path, time, drive, self.columns)
             argv = [a.replace("{drive}", str(drive_path)).replace("{measured}", str(measured_path))
                     for a in self.argv]
             log = Path(folder) / "output.log"
@@ -144,17 +144,17 @@ class CommandPlayer:
         return measured
 
 
-def _write_drive(path: Path, time, drive) -> None:
+def _write_drive(path: Path, time, drive, columns=LEG_COLUMNS) -> None:
     """The drive as the player reads it: CSV or ``.npy``, or UFF 58 or netCDF (:mod:`.export`'s writers)."""
     if path.suffix == ".uff":
         from .uff import write_time_uff
-        write_time_uff(path, [(time, drive)], LEG_COLUMNS)
+        write_time_uff(path, [(time, drive)], columns)
     elif path.suffix == ".nc":
         from .rattlesnake_nc import write_time_netcdf
-        write_time_netcdf(path, [(time, drive)], LEG_COLUMNS, sample_rate=1.0 / float(time[1] - time[0]),
+        write_time_netcdf(path, [(time, drive)], columns, sample_rate=1.0 / float(time[1] - time[0]),
                           kind="drive")
     else:
-        write_columns(path, LEG_COLUMNS, time, drive)
+        write_columns(path, columns, time, drive)
 
 
 def _stop(proc: subprocess.Popen) -> None:

@@ -104,8 +104,11 @@ class _Output:
         self.batch = self.path.with_name(f".{self.path.name}.{os.getpid()}.batch")
 
     def __enter__(self):
-        self.tmp.unlink(missing_ok=True)
-        self.tmp.touch()
+        try:
+            self.tmp.unlink(missing_ok=True)
+            self.tmp.touch()
+        except OSError as exc:
+            raise OutputError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
         return self
 
     def add(self, records) -> None:
@@ -122,7 +125,11 @@ class _Output:
 
     def __exit__(self, kind, value, tb):
         if kind is None:
-            os.replace(self.tmp, self.path)
+            try:
+                os.replace(self.tmp, self.path)
+            except OSError as exc:
+                self.tmp.unlink(missing_ok=True)
+                raise OutputError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
         else:
             self.tmp.unlink(missing_ok=True)
         return False
@@ -201,6 +208,12 @@ def read_uff(path) -> list[dict]:
     p = Path(path)
     if not p.is_file():
         raise InputFileError(source, "UFF file not found" if not p.exists() else "not a file")
+    with open(p, "rb") as fh:         # pyuff drops a record cut short without a word: a dataset ends with -1
+        fh.seek(max(0, p.stat().st_size - 256))
+        tail = fh.read().rstrip()
+    if tail and not tail.endswith(b"    -1"):
+        raise InputFileError(source, "does not end with the -1 that closes a UFF dataset: the file is truncated, "
+                                     "or not UFF")
     try:
         sets = _pyuff().UFF(source).read_sets()
     except MicrovibError:

@@ -14,9 +14,10 @@ with the speed given in one of three ways:
 * a ``tacho`` column: a once-per-revolution pulse train (any two levels; rising edges count).
 
 A record may also be a UFF 58 file (``.uff``, ``.unv``) or a Rattlesnake-layout netCDF4 file (``.nc``,
-``.nc4``), its channels found by name or by direction and unit (:mod:`.channels`: the wrench at node 1,
-``speed_rpm`` at 301, ``tacho`` at 302); a constant speed then comes from the sidecar (``w1500.uff.toml``), and
-a problem's "line" is the sample's number, from 1.
+``.nc4``), its wrench found by name or by direction and unit (:mod:`.channels`), its ``speed_rpm`` or
+``tacho`` channel by name (microvib writes them at nodes 301 and 302) or by the file's ``.channels.toml``; a
+constant speed then comes from the sidecar (``w1500.uff.toml``), and a problem's "line" is the sample's number,
+from 1.
 
 Forces in N and moments in N m, in the table's frame about the table's origin; the spin axis and the
 wheel's centre in that frame are given to the fit (:func:`microvib.disturbance.wheel_fit.fit_wheel`).
