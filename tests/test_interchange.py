@@ -196,20 +196,37 @@ def _sdynpy_writes(path, t, y, directions, units, node=7):
     path.write_text(text)
 
 
-def _pyuff_writes(path, t, y, directions, units, node=7):
-    """A load cell's records as pyuff writes them (ASCII), every field a writer must give."""
+def _pyuff_writes(path, t, y, directions, units, node=7, names=None, binary=0):
+    """A load cell's records as pyuff writes them (ASCII unless ``binary``), every field a writer must give."""
     out = pyuff.UFF(str(path))
     for k, (direction, unit) in enumerate(zip(directions, units)):
+        name = names[k] if names else "cell"
         out.write_sets(pyuff.prepare_58(
-            binary=0, id1="load cell", func_type=1, rsp_node=node, rsp_dir=direction, ref_node=0, ref_dir=0,
-            data=np.asarray(y[k], dtype=float), x=t, abscissa_spec_data_type=17, ordinate_spec_data_type=9,
-            ordinate_len_unit_exp=int(unit != "N"), ordinate_force_unit_exp=1, ordinate_axis_units_lab=unit,
-            rsp_ent_name="cell", ref_ent_name="NONE", orddenom_spec_data_type=0, orddenom_len_unit_exp=0,
-            orddenom_force_unit_exp=0, orddenom_temp_unit_exp=0, orddenom_axis_units_lab="NONE",
-            z_axis_spec_data_type=0, z_axis_len_unit_exp=0, z_axis_force_unit_exp=0, z_axis_temp_unit_exp=0,
-            z_axis_axis_units_lab="NONE", abscissa_len_unit_exp=0, abscissa_force_unit_exp=0,
-            abscissa_temp_unit_exp=0, abscissa_axis_units_lab="s", ordinate_temp_unit_exp=0, ver_num=0,
-            load_case_id=0, id2="", id3="", id4="", id5=""), mode="add")
+            binary=binary, id1=name if names else "load cell", func_type=1, rsp_node=node, rsp_dir=direction,
+            ref_node=0, ref_dir=0, data=np.asarray(y[k], dtype=float), x=t, abscissa_spec_data_type=17,
+            ordinate_spec_data_type=9, ordinate_len_unit_exp=int(unit != "N"), ordinate_force_unit_exp=1,
+            ordinate_axis_units_lab=unit, rsp_ent_name=name, ref_ent_name="NONE", orddenom_spec_data_type=0,
+            orddenom_len_unit_exp=0, orddenom_force_unit_exp=0, orddenom_temp_unit_exp=0,
+            orddenom_axis_units_lab="NONE", z_axis_spec_data_type=0, z_axis_len_unit_exp=0,
+            z_axis_force_unit_exp=0, z_axis_temp_unit_exp=0, z_axis_axis_units_lab="NONE",
+            abscissa_len_unit_exp=0, abscissa_force_unit_exp=0, abscissa_temp_unit_exp=0,
+            abscissa_axis_units_lab="s", ordinate_temp_unit_exp=0, ver_num=0, load_case_id=0, id2="", id3="",
+            id4="", id5=""), mode="add")
+
+
+def _netcdf_writes(path, rate, data, table):
+    """A Rattlesnake-layout file written with netCDF4 alone: ``data`` (channels, samples), ``table`` the channel
+    table's columns (name -> one string per channel)."""
+    with netCDF4.Dataset(str(path), "w") as ds:
+        ds.createDimension("response_channels", data.shape[0])
+        ds.createDimension("time_samples", None)
+        ds.sample_rate = rate
+        ds.createVariable("time_data", "f8", ("response_channels", "time_samples"))[:, :] = data
+        group = ds.createGroup("channels")
+        for name, column in table.items():
+            var = group.createVariable(name, str, ("response_channels",))
+            for k, value in enumerate(column):
+                var[k] = value
 
 
 def test_a_load_cell_written_by_sdynpy_with_its_own_node_signs_and_units_is_read_as_the_wrench(tmp_path):
@@ -232,22 +249,13 @@ def test_a_rattlesnake_layout_file_written_by_another_program_is_read_by_directi
     order = [("12", "RZ+", "N*m", 5, 1.0), ("12", "X+", "N", 0, 1.0), ("12", "Y-", "N", 1, -1.0),
              ("12", "Z+", "N", 2, 1.0), ("12", "RX+", "N*m", 3, 1.0), ("12", "RY+", "N*m", 4, 1.0)]
     path = tmp_path / "rattlesnake.nc"
-    with netCDF4.Dataset(str(path), "w") as ds:
-        ds.createDimension("response_channels", 12)
-        ds.createDimension("time_samples", None)
-        ds.sample_rate = 2000.0
-        data = ds.createVariable("time_data", "f8", ("response_channels", "time_samples"))
-        table = ds.createGroup("channels")
-        columns = {name: table.createVariable(name, str, ("response_channels",))
-                   for name in ("node_number", "node_direction", "comment", "unit", "feedback_device")}
-        for k, (node, direction, unit, axis, sign) in enumerate(order):
-            data[k, :] = sign * w[:, axis]
-            for name, value in zip(columns, (node, direction, f"load cell {k}", unit, "")):
-                columns[name][k] = value
-        for j in range(6):
-            data[6 + j, :] = d[:, j]
-            for name, value in zip(columns, (str(50 + j), "", f"shaker {j}", "N", "NI 9263")):
-                columns[name][6 + j] = value
+    data = np.vstack([[sign * w[:, axis] for *_, axis, sign in order], d.T])
+    _netcdf_writes(path, 2000.0, data, {
+        "node_number": [node for node, *_ in order] + [str(50 + j) for j in range(6)],
+        "node_direction": [direction for _, direction, *_ in order] + [""] * 6,
+        "comment": [f"load cell {k}" for k in range(6)] + [f"shaker {j}" for j in range(6)],
+        "unit": [unit for _, _, unit, *_ in order] + ["N"] * 6,
+        "feedback_device": [""] * 6 + ["NI 9263"] * 6})
     t2, w2 = read_wrench(path)
     assert np.array_equal(w2, w) and np.allclose(np.diff(t2), 1 / 2000.0)
     assert np.array_equal(read_drive(path)[1], d)
@@ -280,20 +288,11 @@ def _bad(tmp_path, case):
         p.write_text("not netcdf")
     elif case == "a NaN in netcdf":
         p = tmp_path / "bad.nc"
-        with netCDF4.Dataset(str(p), "w") as ds:
-            ds.createDimension("response_channels", 6)
-            ds.createDimension("time_samples", None)
-            ds.sample_rate = 5000.0
-            data = ds.createVariable("time_data", "f8", ("response_channels", "time_samples"))
-            values = np.ones((6, 10001))
-            values[3, 4321] = np.nan
-            data[:, :] = values
-            table = ds.createGroup("channels")
-            for name, column in (("node_number", ["1"] * 6), ("node_direction", ["X+", "Y+", "Z+", "RX+", "RY+", "RZ+"]),
-                                 ("unit", ["N"] * 3 + ["N m"] * 3)):
-                var = table.createVariable(name, str, ("response_channels",))
-                for k, v in enumerate(column):
-                    var[k] = v
+        values = np.ones((6, 10001))
+        values[3, 4321] = np.nan
+        _netcdf_writes(p, 5000.0, values, {"node_number": ["1"] * 6,
+                                            "node_direction": ["X+", "Y+", "Z+", "RX+", "RY+", "RZ+"],
+                                            "unit": ["N"] * 3 + ["N m"] * 3})
     else:                                  # a netCDF file of another layout
         p = tmp_path / "bad.nc"
         with netCDF4.Dataset(str(p), "w") as ds:
@@ -448,19 +447,10 @@ def test_channels_named_in_a_sidecar_and_by_name_with_their_signs(tmp_path):
     w = np.random.default_rng(6).normal(size=(200, 6))
     spare = np.random.default_rng(7).normal(size=200)
     path = tmp_path / "cell.uff"
-    out = pyuff.UFF(str(path))
     rows = [("spare", 1, "N", spare), ("Fx", 1, "N", w[:, 0]), ("Fy", -2, "N", -w[:, 1]), ("Fz", 3, "N", w[:, 2]),
             ("Mx", 4, "N m", w[:, 3]), ("My", 5, "N m", w[:, 4]), ("Mz", 6, "N m", w[:, 5])]
-    for name, direction, unit, values in rows:
-        out.write_sets(pyuff.prepare_58(
-            binary=1, id1=name, func_type=1, rsp_node=9, rsp_dir=direction, ref_node=0, ref_dir=0, data=values,
-            x=t, abscissa_spec_data_type=17, ordinate_spec_data_type=9, ordinate_len_unit_exp=int(unit != "N"),
-            ordinate_force_unit_exp=1, ordinate_axis_units_lab=unit, rsp_ent_name=name, ref_ent_name="NONE",
-            orddenom_spec_data_type=0, orddenom_len_unit_exp=0, orddenom_force_unit_exp=0, orddenom_temp_unit_exp=0,
-            orddenom_axis_units_lab="NONE", z_axis_spec_data_type=0, z_axis_len_unit_exp=0, z_axis_force_unit_exp=0,
-            z_axis_temp_unit_exp=0, z_axis_axis_units_lab="NONE", abscissa_len_unit_exp=0,
-            abscissa_force_unit_exp=0, abscissa_temp_unit_exp=0, abscissa_axis_units_lab="s",
-            ordinate_temp_unit_exp=0, ver_num=0, load_case_id=0, id2="", id3="", id4="", id5=""), mode="add")
+    _pyuff_writes(path, t, [r[3] for r in rows], [r[1] for r in rows], [r[2] for r in rows], node=9,
+                  names=[r[0] for r in rows], binary=1)
     assert np.array_equal(read_wrench(path)[1], w)          # by name; Fy's Y- flipped
     side = tmp_path / "cell.uff.channels.toml"
     side.write_text('[channels]\nFx = 1\n')                   # the spare channel is Fx, by its position
